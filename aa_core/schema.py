@@ -1,0 +1,181 @@
+"""Core types of the candidate schema a = (s, o(h), h, phi(h), x, theta, tau, v, d).
+
+These mirror the messages in ``aa_interfaces`` field for field so that the
+conversions are mechanical; see DESIGN.md section 4 for the meaning of each
+symbol. Poses are ``(position (3,), quaternion (4,) x, y, z, w)``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Tuple
+
+import numpy as np
+
+SKILLS = (
+    "grasp", "dex_grasp", "bi_grasp", "bi_dex_grasp", "articulation",
+    "insertion", "hanging", "deformable", "navigation",
+)
+
+STAGE_GENERATED = 0
+STAGE_GEOMETRY_FEASIBLE = 1
+STAGE_IK_FEASIBLE = 2
+STAGE_PHYSICS_VALIDATED = 3
+STAGE_RETAINED = 4
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Rigid transform: ``position`` (3,) metres, ``quat`` (4,) x, y, z, w."""
+
+    position: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: Tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """Triangle mesh: ``vertices`` (n, 3) float64, ``faces`` (m, 3) int64."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+@dataclass(frozen=True)
+class Asset:
+    asset_id: str
+    uri: str
+    name: str
+    source_format: str
+    frame_id: str
+    scale: float
+    mass: float
+    center_of_mass: Tuple[float, float, float]
+    surface: MeshData
+    collision_parts: Tuple[MeshData, ...]
+    warnings: Tuple[str, ...] = ()
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float: axis-aligned bounds of the surface."""
+        v = self.surface.vertices
+        return np.stack([v.min(axis=0), v.max(axis=0)])
+
+
+@dataclass(frozen=True)
+class Anchor:
+    anchor_id: str
+    kind: str
+    label: str
+    affordance: str
+    skills: Tuple[str, ...]
+    center: Tuple[float, float, float]
+    axis: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    face_indices: Tuple[int, ...] = ()
+    area: float = 0.0
+    score: float = 1.0
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Target:
+    kind: str = ""
+    points: Tuple[Tuple[float, float, float], ...] = ()
+    normals: Tuple[Tuple[float, float, float], ...] = ()
+    frame: Pose = Pose()
+
+
+@dataclass(frozen=True)
+class Params:
+    end_effectors: Tuple[str, ...] = ()
+    ee_poses: Tuple[Pose, ...] = ()
+    widths: Tuple[float, ...] = ()
+    joint_names: Tuple[str, ...] = ()
+    joint_positions: Tuple[float, ...] = ()
+    contacts: Tuple[Tuple[float, float, float], ...] = ()
+    directions: Tuple[Tuple[float, float, float], ...] = ()
+    joint_range: Tuple[float, ...] = ()
+    values: Tuple[Tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    label: str
+    time_from_start: float
+    ee_poses: Tuple[Pose, ...]
+    gripper_commands: Tuple[float, ...] = ()
+    joint_positions: Tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Validation:
+    simulated: bool = False
+    passed: bool = False
+    failure_reason: str = ""
+    validator: str = ""
+    embodiment: str = ""
+    protocol: str = ""
+    metrics: Tuple[Tuple[str, float], ...] = ()
+    perturbations_tried: int = 0
+    perturbations_passed: int = 0
+
+    def metric(self, name: str, default: float = float("nan")) -> float:
+        return dict(self.metrics).get(name, default)
+
+
+@dataclass(frozen=True)
+class Diversity:
+    approach_direction: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    contact_mode: str = ""
+    trajectory_family: str = ""
+    source: str = "original"
+    parent_id: str = ""
+    cluster_id: int = -1
+
+
+@dataclass(frozen=True)
+class Candidate:
+    candidate_id: str
+    skill: str
+    object_id: str
+    anchor_id: str
+    affordance: str
+    target: Target = Target()
+    params: Params = Params()
+    trajectory_family: str = ""
+    trajectory: Tuple[Waypoint, ...] = ()
+    validation: Validation = Validation()
+    diversity: Diversity = Diversity()
+    sub_skill: str = ""
+    score: float = 0.0
+    stage: int = STAGE_GENERATED
+
+    def replace(self, **changes) -> "Candidate":
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Funnel:
+    generated: int = 0
+    geometry_feasible: int = 0
+    ik_feasible: int = 0
+    physics_validated: int = 0
+    retained: int = 0
+
+
+@dataclass(frozen=True)
+class Bank:
+    bank_id: str
+    asset_id: str
+    asset_uri: str
+    anchor_id: str
+    skill: str
+    embodiment: str
+    ee_link: str
+    frame_id: str
+    tcp_offset: Pose
+    seed: int
+    funnel: Funnel
+    timing: Tuple[Tuple[str, float], ...]
+    wall_time: float
+    candidates: Tuple[Candidate, ...]
+    notes: Tuple[str, ...] = field(default_factory=tuple)

@@ -1,0 +1,38 @@
+# Franka Emika Panda hand as modelled in pybullet_data's franka_panda/panda.urdf,
+# used as a floating gripper (panda_hand and its two fingers, no arm).
+# ROS 2 parameter file: every AnnotateAnything node reads the same block.
+# Units: metres, seconds, newtons, kilograms; angles in radians.
+/**:
+  ros__parameters:
+    embodiment:
+      name: franka_panda
+      # "pybullet_data://" resolves inside the installed pybullet_data package.
+      urdf: pybullet_data://franka_panda/panda.urdf
+      ee_link: panda_hand                  # link whose pose a grasp gives
+      finger_joints: [panda_finger_joint1, panda_finger_joint2]
+      tcp_offset: [0.0, 0.0, 0.105]        # grasp centre in ee_link frame (panda_grasptarget)
+      approach_axis: [0.0, 0.0, 1.0]       # ee_link axis pointing from palm to fingertips
+      closing_axis: [0.0, 1.0, 0.0]        # ee_link axis the fingers close along
+      max_width: 0.08                      # fingers fully open: 2 x 0.04
+      finger_length: 0.045                 # usable finger pad length along the approach axis
+      finger_force: 70.0                   # N per finger (Panda: 70 continuous)
+    validation:
+      protocol: floating_gripper_lift
+      lateral_friction: 2.0                # object and fingers
+      time_step: 0.004166666666666667      # 240 Hz
+      finger_open: 0.04                    # per-finger joint position at approach
+      pregrasp_distance: 0.10              # start of the approach, along -approach_axis
+      approach_steps: 80                   # gravity off
+      close_steps: 32                      # gravity off
+      hold_steps: 50                       # gravity on from here
+      lift_height: 1.0
+      lift_steps: 200
+      pass_lift: 0.95                      # pass when z_lift - z_close >= this
+    generation:
+      surface_samples: 20000               # area-weighted samples on the surface
+      max_anchors: 800                     # contact points kept after NMS
+      nms_radius: 0.005                    # non-maximum suppression radius
+      rolls: 4                             # approach rolls per antipodal pair (about the closing axis)
+      friction_cone_deg: 20.0              # max angle between closing axis and contact normals
+      min_width: 0.004                     # thinner contact pairs are rejected
+      width_margin: 0.005                  # required clearance on each side when open
