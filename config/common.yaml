@@ -2,7 +2,7 @@
 /**:
   ros__parameters:
     default_embodiment: franka_panda
-    candidate_budget: 2000                 # candidates generated per (asset, skill) when a request says 0
+    candidate_budget: 4000                 # candidates generated per (asset, skill) when a request says 0
     max_candidate_budget: 100000           # requests above this are refused
     validator_batch: 64                    # candidates per validation request
     service_timeout: 600.0                 # s, per stage call

@@ -32,7 +32,7 @@
       surface_samples: 20000               # area-weighted samples on the surface
       max_anchors: 800                     # contact points kept after NMS
       nms_radius: 0.005                    # non-maximum suppression radius
-      rolls: 4                             # approach rolls per antipodal pair (about the closing axis)
+      rolls: 16                            # approach directions per contact pair (about the closing axis)
       friction_cone_deg: 20.0              # max angle between closing axis and contact normals
       min_width: 0.004                     # thinner contact pairs are rejected
       width_margin: 0.005                  # required clearance on each side when open

@@ -1,0 +1,1 @@
+"""Coordinator node: owns the bank lifecycle from grounding to the recorded bag."""

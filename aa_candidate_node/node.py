@@ -1,0 +1,281 @@
+"""aa_candidate_node: the coordinator.
+
+Hosts /aa/annotate_asset (service) and /aa/annotate (action), runs
+ground -> generate -> optimize -> validate -> rank -> publish -> record, and
+publishes every bank on /aa/candidate_banks and /aa/markers.
+"""
+from __future__ import annotations
+
+import pathlib
+import re
+import threading
+import time
+from dataclasses import dataclass
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from visualization_msgs.msg import MarkerArray
+
+from aa_core.antipodal_grasps import generate_grasp_candidates
+from aa_core.banks import build_banks, total_funnel
+from aa_core.embodiment import CONFIG_DIR, load_embodiment
+from aa_core.errors import AnnotateError, ConfigError
+from aa_core.schema import SKILLS, STAGE_IK_FEASIBLE
+from aa_interfaces.action import Annotate
+from aa_interfaces.msg import CandidateBank, FunnelCounts, StageTiming
+from aa_interfaces.srv import AnnotateAsset, GroundAsset, OptimizeCandidates
+from aa_ros import qos
+from aa_ros.bag import BagWriter
+from aa_ros.conversions import (anchor_from_msg, asset_from_msg, bank_msg, candidates_from_msg,
+                                candidates_msg)
+from aa_ros.spin import run_node
+
+from .markers import bank_markers
+from .validator_pool import Cancelled, PoolError, ValidatorPool
+
+IMPLEMENTED_SKILLS = ("grasp",)
+OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
+
+
+@dataclass(frozen=True)
+class CoordinatorConfig:
+    config_dir: pathlib.Path
+    default_embodiment: str
+    candidate_budget: int
+    max_candidate_budget: int
+    validator_batch: int
+    service_timeout: float
+    output_dir: pathlib.Path
+
+
+class StageError(Exception):
+    """A stage answered with success = false."""
+
+
+class CandidateNode(Node):
+    def __init__(self):
+        super().__init__("aa_candidate_node")
+        self.cfg = self._read_parameters()
+        self._group = ReentrantCallbackGroup()
+        self._busy = threading.Lock()
+        self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
+        self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
+                                            callback_group=self._group)
+        self._pool = ValidatorPool(self, self._group, discovery_timeout=self.cfg.service_timeout,
+                                   call_timeout=self.cfg.service_timeout)
+        self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, qos.MARKER_TOPIC, qos.MARKER_QOS)
+        self.create_service(AnnotateAsset, qos.ANNOTATE_SERVICE, self._on_service,
+                            callback_group=self._group)
+        self._action = ActionServer(self, Annotate, qos.ANNOTATE_ACTION, self._on_goal,
+                                    goal_callback=lambda _: GoalResponse.ACCEPT,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=self._group)
+        self.get_logger().info(f"ready; bags go to {self.cfg.output_dir}")
+
+    def _read_parameters(self) -> CoordinatorConfig:
+        def p(name, default, description):
+            return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+        cfg = CoordinatorConfig(
+            config_dir=pathlib.Path(p("config_dir", str(CONFIG_DIR), "folder holding embodiments/")),
+            default_embodiment=p("default_embodiment", "franka_panda", "embodiment when a request gives none"),
+            candidate_budget=p("candidate_budget", 4000, "candidates per (asset, skill) when a request says 0"),
+            max_candidate_budget=p("max_candidate_budget", 100000, "larger budgets are refused"),
+            validator_batch=p("validator_batch", 64, "candidates per validation request"),
+            service_timeout=p("service_timeout", 600.0, "s to wait for a stage or a validator"),
+            output_dir=pathlib.Path(p("output_dir", "annotations", "bags are written under this folder")),
+        )
+        if cfg.candidate_budget <= 0 or cfg.validator_batch <= 0 or cfg.service_timeout <= 0:
+            raise ConfigError("candidate_budget, validator_batch and service_timeout must be > 0")
+        return cfg
+
+    # ------------------------------------------------------------ entry points
+
+    def _on_service(self, request, response):
+        result = self._run(request, feedback=lambda **_: None, cancelled=lambda: False)
+        response.success, response.message = result.success, result.message
+        response.banks, response.bag_path = result.banks, result.bag_path
+        return response
+
+    def _on_goal(self, goal_handle):
+        def feedback(stage, skill, counts, fraction):
+            fb = Annotate.Feedback(stage=stage, skill=skill, counts=counts, fraction=float(fraction))
+            goal_handle.publish_feedback(fb)
+
+        result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+    # ------------------------------------------------------------ pipeline
+
+    def _run(self, request, feedback, cancelled) -> Annotate.Result:
+        result = Annotate.Result()
+        try:
+            skills, emb, budget = self._check_request(request)
+        except AnnotateError as exc:
+            result.success, result.message = False, str(exc)
+            return result
+        if not self._busy.acquire(timeout=self.cfg.service_timeout):
+            result.success, result.message = False, "busy: another annotation is running"
+            return result
+        try:
+            banks, bag_path, summary = self._annotate(request, skills, emb, budget, feedback, cancelled)
+            result.success, result.message = True, summary
+            result.banks, result.bag_path = banks, bag_path
+        except Cancelled:
+            result.success, result.message = False, "cancelled"
+        except (AnnotateError, StageError, PoolError) as exc:
+            result.success, result.message = False, str(exc)
+        finally:
+            self._busy.release()
+        if not result.success:
+            self.get_logger().warning(f"{request.asset_uri}: {result.message}")
+        return result
+
+    def _check_request(self, request):
+        skills = list(request.skills) or list(IMPLEMENTED_SKILLS)
+        unknown = [s for s in skills if s not in SKILLS]
+        if unknown:
+            raise ConfigError(f"unknown skill(s) {unknown}; skills are {', '.join(SKILLS)}")
+        missing = [s for s in skills if s not in IMPLEMENTED_SKILLS]
+        if missing:
+            raise ConfigError(f"skill(s) {missing} are not implemented yet; available: "
+                              f"{', '.join(IMPLEMENTED_SKILLS)}")
+        emb = load_embodiment(request.embodiment or self.cfg.default_embodiment, self.cfg.config_dir)
+        budget = int(request.candidate_budget) or self.cfg.candidate_budget
+        if budget > self.cfg.max_candidate_budget:
+            raise ConfigError(f"candidate_budget {budget} exceeds the maximum "
+                              f"{self.cfg.max_candidate_budget}")
+        return skills, emb, budget
+
+    def _call(self, client, request, what: str):
+        if not client.wait_for_service(timeout_sec=min(30.0, self.cfg.service_timeout)):
+            raise StageError(f"{what}: service {client.srv_name} is not available")
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.cfg.service_timeout):
+            client.remove_pending_request(future)
+            raise StageError(f"{what}: no answer from {client.srv_name} in {self.cfg.service_timeout:.0f} s")
+        response = future.result()
+        if not response.success:
+            raise StageError(response.message)
+        return response
+
+    def _annotate(self, request, skills, emb, budget, feedback, cancelled):
+        t_start = time.monotonic()
+        timing = []
+        seed = int(request.seed)
+
+        def stage(name, fraction, counts=FunnelCounts()):
+            if cancelled():
+                raise Cancelled()
+            feedback(stage=name, skill=",".join(skills), counts=counts, fraction=fraction)
+
+        def lap(name, t0):
+            timing.append((name, time.monotonic() - t0))
+            return time.monotonic()
+
+        stage("ground", 0.0)
+        t = time.monotonic()
+        grounded = self._call(self._ground, GroundAsset.Request(asset_uri=request.asset_uri, seed=seed),
+                              "ground")
+        asset = asset_from_msg(grounded.asset)
+        anchors = [anchor_from_msg(a) for a in grounded.anchors]
+        t = lap("ground", t)
+
+        stage("generate", 0.05)
+        candidates = generate_grasp_candidates(asset, emb, budget, seed, [a.anchor_id for a in anchors],
+                                               logger=None)
+        t = lap("generate", t)
+        counts = FunnelCounts(generated=len(candidates))
+
+        stage("optimize", 0.1, counts)
+        optimized = []
+        for i in range(0, len(candidates), OPTIMIZE_CHUNK):
+            req = OptimizeCandidates.Request(asset=grounded.asset, embodiment=emb.name,
+                                             candidates=candidates_msg(candidates[i:i + OPTIMIZE_CHUNK]))
+            optimized.extend(self._call(self._optimize, req, "optimize").candidates)
+        t = lap("optimize", t)
+        feasible = [m for m in optimized if m.stage >= STAGE_IK_FEASIBLE]
+        infeasible = [m for m in optimized if m.stage < STAGE_IK_FEASIBLE]
+        counts.geometry_feasible = counts.ik_feasible = len(feasible)
+
+        stage("validate", 0.2, counts)
+
+        def progress(n_done, n_total):
+            feedback(stage="validate", skill=",".join(skills), counts=counts,
+                     fraction=0.2 + 0.7 * n_done / max(n_total, 1))
+
+        validated = self._pool.validate(grounded.asset, emb.name, feasible, self.cfg.validator_batch,
+                                        progress, cancelled)
+        t = lap("validate", t)
+
+        stage("rank", 0.9, counts)
+        everything = candidates_from_msg(validated) + candidates_from_msg(infeasible)
+        notes = ("floating end effector: IK/trajectory feasibility equals geometry feasibility",
+                 *asset.warnings)
+        wall = time.monotonic() - t_start
+        banks = build_banks(everything, [a.anchor_id for a in anchors], asset.asset_id, asset.uri,
+                            asset.frame_id, "grasp", emb, seed, tuple(timing), wall, notes)
+        stamp = self.get_clock().now().to_msg()
+        bank_msgs = [bank_msg(b, stamp) for b in banks]
+        t = lap("rank", t)
+        # Ann./min counts generation through serialization into messages.
+        wall = time.monotonic() - t_start
+        for m in bank_msgs:
+            m.wall_time = wall
+            m.timing = [StageTiming(stage=k, seconds=v) for k, v in timing]
+
+        stage("record", 0.95, total_counts(bank_msgs))
+        bag_path = self._bag_path(asset.name, asset.asset_id, seed)
+        retained = [c for b in banks for c in b.candidates]
+        rejected = [c for c in everything if not c.validation.passed]
+        markers = bank_markers(asset, retained, rejected, emb.gripper.approach_axis, stamp)
+        with BagWriter(bag_path) as bag:
+            for m in bank_msgs:
+                self._bank_pub.publish(m)
+                bag.write(qos.BANK_TOPIC, m)
+            bag.write(qos.MARKER_TOPIC, markers)
+        self._marker_pub.publish(markers)
+        lap("record", t)
+        f = total_funnel(banks)
+        summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
+                   f"{f.physics_validated} physics-validated, {f.retained} retained "
+                   f"in {len(banks)} banks ({wall:.1f} s)")
+        self.get_logger().info(summary)
+        feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
+        return bank_msgs, str(bag_path), summary
+
+    def _bag_path(self, name: str, asset_id: str, seed: int) -> pathlib.Path:
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "asset"
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        base = self.cfg.output_dir.resolve() / f"{safe}-{asset_id[:8]}-seed{seed}-{stamp}"
+        path, k = base, 1
+        while path.exists():
+            path, k = base.with_name(f"{base.name}-{k}"), k + 1
+        return path
+
+
+def total_counts(bank_msgs) -> FunnelCounts:
+    out = FunnelCounts()
+    for m in bank_msgs:
+        for k in ("generated", "geometry_feasible", "ik_feasible", "physics_validated", "retained"):
+            setattr(out, k, getattr(out, k) + getattr(m.funnel, k))
+    return out
+
+
+def main(args=None):
+    run_node(CandidateNode, threads=8, args=args)
+
+
+if __name__ == "__main__":
+    main()

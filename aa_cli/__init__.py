@@ -1,0 +1,1 @@
+"""The `aa` command line: annotate assets, run the graph, inspect and replay bags."""

@@ -1,0 +1,79 @@
+"""Ranking, de-duplication and the per-anchor banks with their funnel counts."""
+from __future__ import annotations
+
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from .embodiment import Embodiment
+from .schema import (Bank, Candidate, Funnel, Pose, STAGE_IK_FEASIBLE, STAGE_PHYSICS_VALIDATED,
+                     STAGE_RETAINED)
+from .se3 import quat_to_matrix
+
+DUPLICATE_DISTANCE = 0.005                 # m between ee_link origins
+DUPLICATE_ANGLE = np.radians(5.0)          # between ee_link orientations
+SLIP_SCALE = 0.02                          # m of slip that halves a grasp's rank score
+
+
+def rank_score(c: Candidate) -> float:
+    """Geometric quality discounted by the slip measured in simulation."""
+    slip = c.validation.metric("slip", 0.0)
+    slip = 0.0 if not np.isfinite(slip) else slip
+    return float(c.score / (1.0 + slip / SLIP_SCALE))
+
+
+def retain(candidates: Sequence[Candidate]) -> List[Candidate]:
+    """Validated candidates, best first, without near-duplicate hand poses."""
+    validated = [c for c in candidates if c.validation.passed and c.stage >= STAGE_PHYSICS_VALIDATED]
+    validated.sort(key=lambda c: (-rank_score(c), c.candidate_id))
+    kept: List[Candidate] = []
+    pos = np.empty((0, 3))
+    rot = np.empty((0, 3, 3))
+    for c in validated:
+        p = np.asarray(c.params.ee_poses[0].position)
+        r = quat_to_matrix(c.params.ee_poses[0].quat)
+        if len(kept):
+            close = np.linalg.norm(pos - p, axis=1) < DUPLICATE_DISTANCE
+            if close.any():
+                # Relative rotation angle from the trace of R_k^T R.
+                cos = (np.einsum("kij,ij->k", rot[close], r) - 1.0) / 2.0
+                if (np.arccos(np.clip(cos, -1.0, 1.0)) < DUPLICATE_ANGLE).any():
+                    continue
+        kept.append(c.replace(stage=STAGE_RETAINED, score=rank_score(c)))
+        pos = np.vstack([pos, p])
+        rot = np.concatenate([rot, r[None]])
+    return kept
+
+
+def funnel(candidates: Sequence[Candidate], retained: Sequence[Candidate]) -> Funnel:
+    feasible = sum(c.stage >= STAGE_IK_FEASIBLE for c in candidates)
+    return Funnel(generated=len(candidates), geometry_feasible=feasible, ik_feasible=feasible,
+                  physics_validated=sum(c.validation.passed for c in candidates),
+                  retained=len(retained))
+
+
+def build_banks(candidates: Sequence[Candidate], anchor_ids: Sequence[str], asset_id: str,
+                asset_uri: str, frame_id: str, skill: str, emb: Embodiment, seed: int,
+                timing: Tuple[Tuple[str, float], ...], wall_time: float,
+                notes: Tuple[str, ...] = ()) -> List[Bank]:
+    """One bank per anchor (in ``anchor_ids`` order), each with its own funnel."""
+    by_anchor: Dict[str, List[Candidate]] = {a: [] for a in anchor_ids}
+    for c in candidates:
+        by_anchor.setdefault(c.anchor_id, []).append(c)
+    grip = emb.gripper
+    banks = []
+    for anchor, group in by_anchor.items():
+        kept = retain(group)
+        banks.append(Bank(
+            bank_id=f"{asset_id[:8]}/{skill}/{anchor.split('/')[-1]}/{emb.name}/{seed}",
+            asset_id=asset_id, asset_uri=asset_uri, anchor_id=anchor, skill=skill,
+            embodiment=emb.name, ee_link=grip.ee_link, frame_id=frame_id,
+            tcp_offset=Pose(tuple(grip.tcp_offset), (0.0, 0.0, 0.0, 1.0)), seed=seed,
+            funnel=funnel(group, kept), timing=timing, wall_time=wall_time,
+            candidates=tuple(kept), notes=notes))
+    return banks
+
+
+def total_funnel(banks: Sequence[Bank]) -> Funnel:
+    f = [b.funnel for b in banks]
+    return Funnel(*(sum(getattr(x, k) for x in f) for k in Funnel.__dataclass_fields__))

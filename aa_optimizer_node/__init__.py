@@ -1,0 +1,1 @@
+"""Optimizer node: action templates, collision rejection and repair."""

@@ -1,0 +1,1 @@
+"""Thin ROS helpers shared by the nodes: conversions, QoS, bag recording."""

@@ -1,0 +1,205 @@
+"""Messages <-> core types. The only module that knows both aa_interfaces and aa_core."""
+from __future__ import annotations
+
+import array
+from typing import Iterable, Sequence
+
+import numpy as np
+from geometry_msgs.msg import Point, Pose as PoseMsg, Vector3
+from shape_msgs.msg import Mesh, MeshTriangle
+
+from aa_interfaces import msg as M
+from aa_core import schema as S
+
+
+# ---------------------------------------------------------------- primitives
+
+def point_msg(p) -> Point:
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def vector_msg(v) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def xyz(m) -> tuple:
+    return (m.x, m.y, m.z)
+
+
+def pose_msg(p: S.Pose) -> PoseMsg:
+    m = PoseMsg()
+    m.position = point_msg(p.position)
+    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = (float(c) for c in p.quat)
+    return m
+
+
+def pose_from_msg(m: PoseMsg) -> S.Pose:
+    o = m.orientation
+    return S.Pose(xyz(m.position), (o.x, o.y, o.z, o.w))
+
+
+def metrics_msg(pairs) -> list:
+    return [M.Metric(name=str(k), value=float(v)) for k, v in pairs]
+
+
+def metrics_from_msg(ms) -> tuple:
+    return tuple((m.name, m.value) for m in ms)
+
+
+def mesh_msg(mesh: S.MeshData) -> Mesh:
+    out = Mesh()
+    out.vertices = [point_msg(v) for v in mesh.vertices]
+    out.triangles = [MeshTriangle(vertex_indices=[int(i) for i in f]) for f in mesh.faces]
+    return out
+
+
+def mesh_from_msg(m: Mesh) -> S.MeshData:
+    v = np.array([xyz(p) for p in m.vertices], dtype=np.float64).reshape(-1, 3)
+    f = np.array([list(t.vertex_indices) for t in m.triangles], dtype=np.int64).reshape(-1, 3)
+    return S.MeshData(v, f)
+
+
+# ---------------------------------------------------------------- asset / anchors
+
+def asset_msg(a: S.Asset) -> M.Asset:
+    lo, hi = a.bounds
+    return M.Asset(asset_id=a.asset_id, uri=a.uri, name=a.name, source_format=a.source_format,
+                   frame_id=a.frame_id, scale=a.scale, mass=a.mass,
+                   center_of_mass=point_msg(a.center_of_mass), bbox_min=point_msg(lo),
+                   bbox_max=point_msg(hi), surface=mesh_msg(a.surface),
+                   collision_parts=[mesh_msg(p) for p in a.collision_parts],
+                   warnings=list(a.warnings))
+
+
+def asset_from_msg(m: M.Asset) -> S.Asset:
+    return S.Asset(asset_id=m.asset_id, uri=m.uri, name=m.name, source_format=m.source_format,
+                   frame_id=m.frame_id, scale=m.scale, mass=m.mass,
+                   center_of_mass=xyz(m.center_of_mass), surface=mesh_from_msg(m.surface),
+                   collision_parts=tuple(mesh_from_msg(p) for p in m.collision_parts),
+                   warnings=tuple(m.warnings))
+
+
+def anchor_msg(a: S.Anchor) -> M.Anchor:
+    return M.Anchor(anchor_id=a.anchor_id, kind=a.kind, label=a.label, affordance=a.affordance,
+                    skills=list(a.skills), description=a.description, center=point_msg(a.center),
+                    axis=vector_msg(a.axis), face_indices=array.array("I", a.face_indices),
+                    area=float(a.area), score=float(a.score))
+
+
+def anchor_from_msg(m: M.Anchor) -> S.Anchor:
+    return S.Anchor(anchor_id=m.anchor_id, kind=m.kind, label=m.label, affordance=m.affordance,
+                    skills=tuple(m.skills), center=xyz(m.center), axis=xyz(m.axis),
+                    face_indices=tuple(m.face_indices), area=m.area, score=m.score,
+                    description=m.description)
+
+
+# ---------------------------------------------------------------- candidates
+
+def candidate_msg(c: S.Candidate) -> M.ActionCandidate:
+    t, p, v, d = c.target, c.params, c.validation, c.diversity
+    m = M.ActionCandidate()
+    m.candidate_id, m.skill, m.sub_skill = c.candidate_id, c.skill, c.sub_skill
+    m.object_id, m.anchor_id, m.affordance = c.object_id, c.anchor_id, c.affordance
+    m.target = M.CandidateTarget(kind=t.kind, points=[point_msg(x) for x in t.points],
+                                 normals=[vector_msg(x) for x in t.normals], frame=pose_msg(t.frame))
+    m.params = M.CandidateParams(
+        end_effectors=list(p.end_effectors), ee_poses=[pose_msg(x) for x in p.ee_poses],
+        widths=[float(x) for x in p.widths], joint_names=list(p.joint_names),
+        joint_positions=[float(x) for x in p.joint_positions],
+        contacts=[point_msg(x) for x in p.contacts], directions=[vector_msg(x) for x in p.directions],
+        joint_range=[float(x) for x in p.joint_range], values=metrics_msg(p.values))
+    m.trajectory = M.Trajectory(family=c.trajectory_family, waypoints=[
+        M.Waypoint(label=w.label, time_from_start=float(w.time_from_start),
+                   ee_poses=[pose_msg(x) for x in w.ee_poses],
+                   gripper_commands=[float(x) for x in w.gripper_commands],
+                   joint_positions=[float(x) for x in w.joint_positions])
+        for w in c.trajectory])
+    m.validation = M.Validation(
+        simulated=v.simulated, passed=v.passed, failure_reason=v.failure_reason,
+        validator=v.validator, embodiment=v.embodiment, protocol=v.protocol,
+        metrics=metrics_msg(v.metrics), perturbations_tried=int(v.perturbations_tried),
+        perturbations_passed=int(v.perturbations_passed))
+    m.diversity = M.Diversity(approach_direction=vector_msg(d.approach_direction),
+                              contact_mode=d.contact_mode, trajectory_family=d.trajectory_family,
+                              source=d.source, parent_id=d.parent_id, cluster_id=int(d.cluster_id))
+    m.score = float(c.score)
+    m.stage = int(c.stage)
+    return m
+
+
+def candidate_from_msg(m: M.ActionCandidate) -> S.Candidate:
+    t, p, v, d = m.target, m.params, m.validation, m.diversity
+    return S.Candidate(
+        candidate_id=m.candidate_id, skill=m.skill, sub_skill=m.sub_skill, object_id=m.object_id,
+        anchor_id=m.anchor_id, affordance=m.affordance,
+        target=S.Target(kind=t.kind, points=tuple(xyz(x) for x in t.points),
+                        normals=tuple(xyz(x) for x in t.normals), frame=pose_from_msg(t.frame)),
+        params=S.Params(end_effectors=tuple(p.end_effectors),
+                        ee_poses=tuple(pose_from_msg(x) for x in p.ee_poses),
+                        widths=tuple(p.widths), joint_names=tuple(p.joint_names),
+                        joint_positions=tuple(p.joint_positions),
+                        contacts=tuple(xyz(x) for x in p.contacts),
+                        directions=tuple(xyz(x) for x in p.directions),
+                        joint_range=tuple(p.joint_range), values=metrics_from_msg(p.values)),
+        trajectory_family=m.trajectory.family,
+        trajectory=tuple(S.Waypoint(w.label, w.time_from_start,
+                                    tuple(pose_from_msg(x) for x in w.ee_poses),
+                                    tuple(w.gripper_commands), tuple(w.joint_positions))
+                         for w in m.trajectory.waypoints),
+        validation=S.Validation(simulated=v.simulated, passed=v.passed,
+                                failure_reason=v.failure_reason, validator=v.validator,
+                                embodiment=v.embodiment, protocol=v.protocol,
+                                metrics=metrics_from_msg(v.metrics),
+                                perturbations_tried=v.perturbations_tried,
+                                perturbations_passed=v.perturbations_passed),
+        diversity=S.Diversity(approach_direction=xyz(d.approach_direction),
+                              contact_mode=d.contact_mode, trajectory_family=d.trajectory_family,
+                              source=d.source, parent_id=d.parent_id, cluster_id=d.cluster_id),
+        score=m.score, stage=m.stage)
+
+
+def candidates_msg(cs: Iterable[S.Candidate]) -> list:
+    return [candidate_msg(c) for c in cs]
+
+
+def candidates_from_msg(ms: Sequence[M.ActionCandidate]) -> list:
+    return [candidate_from_msg(m) for m in ms]
+
+
+# ---------------------------------------------------------------- banks
+
+def funnel_msg(f: S.Funnel) -> M.FunnelCounts:
+    return M.FunnelCounts(generated=f.generated, geometry_feasible=f.geometry_feasible,
+                          ik_feasible=f.ik_feasible, physics_validated=f.physics_validated,
+                          retained=f.retained)
+
+
+def funnel_from_msg(m: M.FunnelCounts) -> S.Funnel:
+    return S.Funnel(m.generated, m.geometry_feasible, m.ik_feasible, m.physics_validated, m.retained)
+
+
+def bank_msg(b: S.Bank, stamp=None) -> M.CandidateBank:
+    m = M.CandidateBank()
+    if stamp is not None:
+        m.header.stamp = stamp
+    m.header.frame_id = b.frame_id
+    m.bank_id, m.asset_id, m.asset_uri, m.anchor_id = b.bank_id, b.asset_id, b.asset_uri, b.anchor_id
+    m.skill, m.embodiment, m.ee_link = b.skill, b.embodiment, b.ee_link
+    m.tcp_offset = pose_msg(b.tcp_offset)
+    m.seed = int(b.seed)
+    m.funnel = funnel_msg(b.funnel)
+    m.timing = [M.StageTiming(stage=k, seconds=float(v)) for k, v in b.timing]
+    m.wall_time = float(b.wall_time)
+    m.candidates = candidates_msg(b.candidates)
+    m.notes = list(b.notes)
+    return m
+
+
+def bank_from_msg(m: M.CandidateBank) -> S.Bank:
+    return S.Bank(bank_id=m.bank_id, asset_id=m.asset_id, asset_uri=m.asset_uri,
+                  anchor_id=m.anchor_id, skill=m.skill, embodiment=m.embodiment,
+                  ee_link=m.ee_link, frame_id=m.header.frame_id,
+                  tcp_offset=pose_from_msg(m.tcp_offset), seed=m.seed,
+                  funnel=funnel_from_msg(m.funnel),
+                  timing=tuple((t.stage, t.seconds) for t in m.timing), wall_time=m.wall_time,
+                  candidates=tuple(candidates_from_msg(m.candidates)), notes=tuple(m.notes))

@@ -1,0 +1,81 @@
+"""aa_validator_node: one PyBullet worker of the validator pool.
+
+Serves /aa/validators/<worker_id>/validate_candidates; the coordinator finds
+every worker on the ROS domain by that name pattern, so workers started on
+other hosts join the pool by starting this node.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+import socket
+import threading
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+
+from aa_core.embodiment import CONFIG_DIR, load_embodiment
+from aa_core.errors import AnnotateError
+from aa_core.floating_gripper import FloatingGripperSim
+from aa_interfaces.srv import ValidateCandidates
+from aa_ros import qos
+from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
+from aa_ros.spin import run_node
+
+from .grasp_validation import validate_grasps
+
+
+class ValidatorNode(Node):
+    def __init__(self):
+        super().__init__("aa_validator_node")
+        default_id = f"{socket.gethostname().replace('-', '_')}_{os.getpid()}"
+        self.worker_id = self.declare_parameter(
+            "worker_id", default_id,
+            ParameterDescriptor(description="unique name of this worker in the pool")).value
+        self.config_dir = pathlib.Path(self.declare_parameter(
+            "config_dir", str(CONFIG_DIR),
+            ParameterDescriptor(description="folder holding embodiments/<name>.yaml")).value)
+        self._sims = {}
+        # One simulation per process: requests are served one at a time.
+        self._lock = threading.Lock()
+        self.create_service(ValidateCandidates, qos.validator_service(self.worker_id),
+                            self._validate, callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"validator {self.worker_id} ready")
+
+    def _sim(self, emb) -> FloatingGripperSim:
+        if emb.name not in self._sims:
+            self._sims[emb.name] = FloatingGripperSim(emb, logger=None)
+        return self._sims[emb.name]
+
+    def _validate(self, request, response):
+        with self._lock:
+            try:
+                emb = load_embodiment(request.embodiment, self.config_dir)
+                candidates = candidates_from_msg(request.candidates)
+                skills = {c.skill for c in candidates}
+                if skills - {"grasp"}:
+                    raise AnnotateError(f"no validator for skills {sorted(skills - {'grasp'})}")
+                sim = self._sim(emb)
+                sim.set_object(asset_from_msg(request.asset))
+                out = validate_grasps(sim, candidates, self.worker_id, emb.name,
+                                      emb.validation.protocol)
+            except AnnotateError as exc:
+                response.success, response.message = False, str(exc)
+                return response
+        response.success = True
+        response.candidates = candidates_msg(out)
+        return response
+
+    def destroy_node(self):
+        for sim in self._sims.values():
+            sim.close()
+        super().destroy_node()
+
+
+def main(args=None):
+    run_node(ValidatorNode, threads=2, args=args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Grounding node: loads an asset and returns the anchors actions are generated on."""
