@@ -6,10 +6,12 @@ publishes every bank on /aa/candidate_banks and /aa/markers.
 """
 from __future__ import annotations
 
+import logging
 import pathlib
 import re
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -60,6 +62,7 @@ class CandidateNode(Node):
         self.cfg = self._read_parameters()
         self._group = ReentrantCallbackGroup()
         self._busy = threading.Lock()
+        self._core_log = logging.getLogger("aa_candidate_node")
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
         self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
                                             callback_group=self._group)
@@ -134,6 +137,9 @@ class CandidateNode(Node):
             result.success, result.message = False, "cancelled"
         except (AnnotateError, StageError, PoolError) as exc:
             result.success, result.message = False, str(exc)
+        except Exception as exc:  # a bug: answer the client instead of leaving it hanging
+            self.get_logger().error(f"internal error: {traceback.format_exc()}")
+            result.success, result.message = False, f"internal error: {type(exc).__name__}: {exc}"
         finally:
             self._busy.release()
         if not result.success:
@@ -194,7 +200,7 @@ class CandidateNode(Node):
 
         stage("generate", 0.05)
         candidates = generate_grasp_candidates(asset, emb, budget, seed, [a.anchor_id for a in anchors],
-                                               logger=None)
+                                               logger=self._core_log)
         t = lap("generate", t)
         counts = FunnelCounts(generated=len(candidates))
 

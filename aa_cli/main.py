@@ -44,6 +44,7 @@ def _progress(line: str) -> None:
 def cmd_annotate(args) -> int:
     import rclpy
     from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
 
     from aa_interfaces.action import Annotate
     from aa_ros import qos
@@ -54,7 +55,9 @@ def cmd_annotate(args) -> int:
     rclpy.init(args=None, domain_id=domain)
     node = rclpy.create_node("aa_cli")
     client = ActionClient(node, Annotate, qos.ANNOTATE_ACTION)
-    spinner = threading.Thread(target=_spin, args=(node,), daemon=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     graph = None
     try:
@@ -87,18 +90,10 @@ def cmd_annotate(args) -> int:
     finally:
         if graph is not None:
             graph.stop()
+        executor.shutdown()
+        spinner.join(timeout=5.0)
         node.destroy_node()
         rclpy.try_shutdown()
-
-
-def _spin(node):
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    try:
-        rclpy.spin(node)
-    except ExternalShutdownException:
-        pass
 
 
 def _wait_for_validators(node, deadline):

@@ -8,13 +8,13 @@ from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
 
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
-from aa_core.errors import AnnotateError
+from aa_core.errors import ConfigError
 from aa_core.grasp_template import optimize_grasps
 from aa_core.gripper_collision import GripperCollisionChecker, load_gripper_model
 from aa_interfaces.srv import OptimizeCandidates
 from aa_ros import qos
 from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
-from aa_ros.spin import run_node
+from aa_ros.spin import answer_errors, run_node
 
 
 class OptimizerNode(Node):
@@ -25,25 +25,21 @@ class OptimizerNode(Node):
             ParameterDescriptor(description="folder holding embodiments/<name>.yaml")).value)
         self._models = {}
         self._lock = threading.Lock()
-        self.create_service(OptimizeCandidates, qos.OPTIMIZE_SERVICE, self._optimize)
+        self.create_service(OptimizeCandidates, qos.OPTIMIZE_SERVICE, answer_errors(self, self._optimize))
         self.get_logger().info("ready")
 
     def _optimize(self, request, response):
-        try:
-            emb = load_embodiment(request.embodiment, self.config_dir)
-            with self._lock:
-                if emb.name not in self._models:
-                    self._models[emb.name] = load_gripper_model(emb)
-            model = self._models[emb.name]
-            asset = asset_from_msg(request.asset)
-            checker = GripperCollisionChecker(model, asset.collision_parts, emb.validation.finger_open)
-            skills = {m.skill for m in request.candidates}
-            if skills - {"grasp"}:
-                raise AnnotateError(f"optimizer has no template for skills {sorted(skills - {'grasp'})}")
-            out = optimize_grasps(candidates_from_msg(request.candidates), emb, model, checker)
-        except AnnotateError as exc:
-            response.success, response.message = False, str(exc)
-            return response
+        emb = load_embodiment(request.embodiment, self.config_dir)
+        with self._lock:
+            if emb.name not in self._models:
+                self._models[emb.name] = load_gripper_model(emb)
+        model = self._models[emb.name]
+        asset = asset_from_msg(request.asset)
+        checker = GripperCollisionChecker(model, asset.collision_parts, emb.validation.finger_open)
+        skills = {m.skill for m in request.candidates}
+        if skills - {"grasp"}:
+            raise ConfigError(f"optimizer has no template for skills {sorted(skills - {'grasp'})}")
+        out = optimize_grasps(candidates_from_msg(request.candidates), emb, model, checker)
         response.success = True
         response.candidates = candidates_msg(out)
         return response

@@ -25,3 +25,30 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], threads: int = 4, args=No
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def answer_errors(node: "rclpy.node.Node", handler):
+    """Wrap a service handler so every failure becomes ``success = false`` with a message.
+
+    ``AnnotateError`` is bad input and its text goes to the client as is; any
+    other exception is a bug, logged with its traceback, and the client still
+    gets an answer instead of a dead server.
+    """
+    import functools
+    import traceback
+
+    from aa_core.errors import AnnotateError
+
+    @functools.wraps(handler)
+    def wrapped(request, response):
+        try:
+            return handler(request, response)
+        except AnnotateError as exc:
+            response.success, response.message = False, str(exc)
+            node.get_logger().warning(response.message)
+        except Exception as exc:
+            node.get_logger().error(f"internal error: {traceback.format_exc()}")
+            response.success, response.message = False, f"internal error: {type(exc).__name__}: {exc}"
+        return response
+
+    return wrapped

@@ -6,6 +6,7 @@ other hosts join the pool by starting this node.
 """
 from __future__ import annotations
 
+import logging
 import os
 import pathlib
 import socket
@@ -16,12 +17,12 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
-from aa_core.errors import AnnotateError
+from aa_core.errors import ConfigError
 from aa_core.floating_gripper import FloatingGripperSim
 from aa_interfaces.srv import ValidateCandidates
 from aa_ros import qos
 from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
-from aa_ros.spin import run_node
+from aa_ros.spin import answer_errors, run_node
 
 from .grasp_validation import validate_grasps
 
@@ -40,29 +41,26 @@ class ValidatorNode(Node):
         # One simulation per process: requests are served one at a time.
         self._lock = threading.Lock()
         self.create_service(ValidateCandidates, qos.validator_service(self.worker_id),
-                            self._validate, callback_group=MutuallyExclusiveCallbackGroup())
+                            answer_errors(self, self._validate),
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"validator {self.worker_id} ready")
 
     def _sim(self, emb) -> FloatingGripperSim:
         if emb.name not in self._sims:
-            self._sims[emb.name] = FloatingGripperSim(emb, logger=None)
+            self._sims[emb.name] = FloatingGripperSim(emb, logger=logging.getLogger(self.get_name()))
         return self._sims[emb.name]
 
     def _validate(self, request, response):
         with self._lock:
-            try:
-                emb = load_embodiment(request.embodiment, self.config_dir)
-                candidates = candidates_from_msg(request.candidates)
-                skills = {c.skill for c in candidates}
-                if skills - {"grasp"}:
-                    raise AnnotateError(f"no validator for skills {sorted(skills - {'grasp'})}")
-                sim = self._sim(emb)
-                sim.set_object(asset_from_msg(request.asset))
-                out = validate_grasps(sim, candidates, self.worker_id, emb.name,
-                                      emb.validation.protocol)
-            except AnnotateError as exc:
-                response.success, response.message = False, str(exc)
-                return response
+            emb = load_embodiment(request.embodiment, self.config_dir)
+            candidates = candidates_from_msg(request.candidates)
+            skills = {c.skill for c in candidates}
+            if skills - {"grasp"}:
+                raise ConfigError(f"no validator for skills {sorted(skills - {'grasp'})}")
+            sim = self._sim(emb)
+            sim.set_object(asset_from_msg(request.asset))
+            out = validate_grasps(sim, candidates, self.worker_id, emb.name,
+                                  emb.validation.protocol)
         response.success = True
         response.candidates = candidates_msg(out)
         return response

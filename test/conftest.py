@@ -1,13 +1,6 @@
-import pathlib
-import sys
-
-import pybullet_data
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-DATA = pathlib.Path(pybullet_data.getDataPath())
-MUG_URDF = DATA / "objects" / "mug.urdf"
+from aa_testing import MUG_URDF
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,7 @@ import trimesh
 
 from aa_core.asset_loading import load_asset
 from aa_core.errors import AssetError
-from conftest import DATA, MUG_URDF
+from aa_testing import DATA, MUG_URDF
 
 
 def test_mug_urdf_has_collision_pieces_and_urdf_mass(mug):

@@ -1,0 +1,55 @@
+"""Fixtures that run the real graph: `aa up` in its own process group on a random ROS domain."""
+import os
+import pathlib
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+AA = pathlib.Path(sys.executable).parent / "aa"
+
+
+def free_domain() -> int:
+    return random.SystemRandom().randint(1, 101)
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bags")
+    domain = free_domain()
+    proc = subprocess.Popen([str(AA), "up", "--domain", str(domain), "--validators", "2",
+                             "--out", str(out), "--logs"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    yield {"domain": domain, "out": out, "proc": proc}
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    assert proc.returncode == 0, proc.stdout.read().decode()
+
+
+@pytest.fixture(scope="module")
+def ros(graph):
+    """A plain rclpy client node on the graph's domain, spun in a background thread."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=graph["domain"])
+    node = rclpy.create_node("aa_test_client", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    thread.join(timeout=5)
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)

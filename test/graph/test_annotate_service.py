@@ -1,0 +1,137 @@
+"""End to end over DDS: a plain rclpy client calls /aa/annotate_asset on `aa up`."""
+import random
+
+import numpy as np
+import pytest
+
+from aa_testing import MUG_URDF, wait_future
+
+pytestmark = pytest.mark.graph
+BUDGET = 1500
+
+
+def _call(ros, uri, skills=("grasp",), budget=BUDGET, seed=0, embodiment=""):
+    from aa_interfaces.srv import AnnotateAsset
+
+    client = ros.create_client(AnnotateAsset, "/aa/annotate_asset")
+    assert client.wait_for_service(timeout_sec=60), "the graph did not come up"
+    req = AnnotateAsset.Request(asset_uri=str(uri), skills=list(skills), embodiment=embodiment,
+                                seed=seed, candidate_budget=budget)
+    try:
+        return wait_future(client.call_async(req), timeout=600)
+    finally:
+        ros.destroy_client(client)
+
+
+@pytest.fixture(scope="module")
+def mug_response(ros):
+    return _call(ros, MUG_URDF)
+
+
+def test_service_returns_validated_banks(mug_response):
+    r = mug_response
+    assert r.success, r.message
+    assert r.banks and all(b.skill == "grasp" and b.embodiment == "franka_panda" for b in r.banks)
+    retained = [c for b in r.banks for c in b.candidates]
+    assert len(retained) >= 50
+    for b in r.banks:
+        assert b.ee_link == "panda_hand"
+        assert b.header.frame_id == "asset/mug"
+        f = b.funnel
+        assert f.generated >= f.geometry_feasible >= f.physics_validated >= f.retained == len(b.candidates)
+        for c in b.candidates:
+            assert c.validation.simulated and c.validation.passed
+            assert c.anchor_id == b.anchor_id
+            lift = {m.name: m.value for m in c.validation.metrics}["lift"]
+            assert lift >= 0.95
+    assert sum(b.funnel.generated for b in r.banks) == BUDGET
+
+
+def test_bank_topic_is_latched(ros, mug_response):
+    from aa_interfaces.msg import CandidateBank
+    from aa_ros import qos
+
+    got = []
+    sub = ros.create_subscription(CandidateBank, qos.BANK_TOPIC, got.append, qos.BANK_QOS)
+    try:
+        import time
+
+        deadline = time.monotonic() + 20
+        want = {b.bank_id for b in mug_response.banks}
+        while time.monotonic() < deadline and not want <= {b.bank_id for b in got}:
+            time.sleep(0.1)
+    finally:
+        ros.destroy_subscription(sub)
+    by_id = {b.bank_id: b for b in got}
+    assert want <= set(by_id)
+    for b in mug_response.banks:
+        assert [c.candidate_id for c in by_id[b.bank_id].candidates] == [c.candidate_id for c in b.candidates]
+
+
+def test_bag_holds_the_same_banks_for_an_independent_reader(mug_response):
+    from rosbags.highlevel import AnyReader
+    import pathlib
+
+    bag = pathlib.Path(mug_response.bag_path)
+    assert bag.is_dir() and (bag / "metadata.yaml").is_file()
+    banks = {}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/aa/candidate_banks"]
+        assert conns and conns[0].msgtype == "aa_interfaces/msg/CandidateBank"
+        for conn, _, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            banks[m.bank_id] = m
+    assert set(banks) == {b.bank_id for b in mug_response.banks}
+    for b in mug_response.banks:
+        m = banks[b.bank_id]
+        assert m.funnel.retained == b.funnel.retained
+        assert [c.candidate_id for c in m.candidates] == [c.candidate_id for c in b.candidates]
+        for c_bag, c in zip(m.candidates, b.candidates):
+            p = c.params.ee_poses[0].position
+            assert (c_bag.params.ee_poses[0].position.x, c_bag.params.ee_poses[0].position.z) == (p.x, p.z)
+
+
+def test_retained_grasps_lift_when_resimulated(mug_response):
+    """A fresh simulator re-runs a random sample of retained grasps read from the bag."""
+    from rosbags.highlevel import AnyReader
+    import pathlib
+
+    from aa_core.asset_loading import load_asset
+    from aa_core.embodiment import load_embodiment
+    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial
+
+    poses = []
+    with AnyReader([pathlib.Path(mug_response.bag_path)]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/aa/candidate_banks"]
+        for conn, _, raw in reader.messages(connections=conns):
+            for c in reader.deserialize(raw, conn.msgtype).candidates:
+                p, q = c.params.ee_poses[0].position, c.params.ee_poses[0].orientation
+                poses.append(((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), c.params.widths[0]))
+    sample = random.Random(1).sample(poses, min(40, len(poses)))
+    sim = FloatingGripperSim(load_embodiment("franka_panda"))
+    try:
+        sim.set_object(load_asset(str(MUG_URDF)))
+        results = [sim.run(GraspTrial(position=p, quat=q, width=w)) for p, q, w in sample]
+    finally:
+        sim.close()
+    passed = [r.passed for r in results]
+    assert np.mean(passed) >= 0.9, [r.failure_reason for r in results if not r.passed]
+
+
+def test_bad_requests_fail_cleanly_and_the_graph_keeps_serving(ros, tmp_path):
+    missing = tmp_path / "no_such_mug.urdf"
+    r = _call(ros, missing)
+    assert not r.success and "not found" in r.message and "no_such_mug.urdf" in r.message
+    broken = tmp_path / "broken.obj"
+    broken.write_bytes(b"\x00\x01 not a mesh")
+    r = _call(ros, broken)
+    assert not r.success and "broken.obj" in r.message
+    r = _call(ros, MUG_URDF, skills=("juggling",))
+    assert not r.success and "unknown skill" in r.message
+    r = _call(ros, MUG_URDF, embodiment="no_robot")
+    assert not r.success and "unknown embodiment 'no_robot'" in r.message
+    r = _call(ros, MUG_URDF, budget=10_000_000)
+    assert not r.success and "exceeds" in r.message
+    r = _call(ros, MUG_URDF, budget=200, seed=5)
+    assert r.success, r.message
+    assert sum(b.funnel.generated for b in r.banks) == 200
