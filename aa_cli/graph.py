@@ -16,6 +16,14 @@ NODE_MODULES = ("aa_vl_node.node", "aa_optimizer_node.node", "aa_candidate_node.
 VALIDATOR_MODULE = "aa_validator_node.node"
 
 
+def _die_with_parent() -> None:
+    """Child-side: get SIGTERM when the launching process dies, even by SIGKILL."""
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def random_domain() -> int:
     # 1..101 keeps every participant port of Fast DDS below 65535 on loopback.
     return random.SystemRandom().randint(1, 101)
@@ -52,7 +60,7 @@ class Graph:
         else:
             out = subprocess.DEVNULL
         self.procs.append(subprocess.Popen(cmd, env=self.env(), stdout=out, stderr=subprocess.STDOUT,
-                                           start_new_session=True))
+                                           start_new_session=True, preexec_fn=_die_with_parent))
 
     def start(self) -> "Graph":
         for module in NODE_MODULES:

@@ -1,7 +1,6 @@
 """The Jazzy main() every node shares: init, spin, clean shutdown."""
 from __future__ import annotations
 
-import signal
 import sys
 from typing import Callable
 
@@ -10,9 +9,10 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], threads: int = 4, args=None) -> None:
+    # rclpy's own handlers (SIGINT and SIGTERM) shut the context down, which
+    # ends the spin with ExternalShutdownException; a Python-level handler
+    # would only run once the executor wakes up.
     rclpy.init(args=args if args is not None else sys.argv)
-    # SIGTERM (process managers, `aa up` stopping) ends the spin like Ctrl-C.
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None
     try:
         node = factory()

@@ -38,3 +38,50 @@ def test_aa_annotate_json_on_the_mug(tmp_path):
         assert bank_id in summary.stdout
     retained = [int(line.split("retained ")[1]) for line in summary.stdout.splitlines() if "funnel:" in line]
     assert sum(retained) == fig["retained"]
+
+
+def test_aa_replay_republishes_a_bag(tmp_path):
+    """Bank written by a core-only writer, replayed by `aa replay`, received over DDS."""
+    import random
+    import threading
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from aa_interfaces.msg import ActionCandidate, CandidateBank
+    from aa_ros import qos
+    from aa_ros.bag import BagWriter
+
+    bag = tmp_path / "replay_me"
+    with BagWriter(bag) as writer:
+        for k in range(3):
+            m = CandidateBank(bank_id=f"bank-{k}", skill="grasp",
+                              candidates=[ActionCandidate(candidate_id=f"c{k}-{i}") for i in range(k + 1)])
+            writer.write(qos.BANK_TOPIC, m)
+    domain = random.SystemRandom().randint(1, 101)
+    replay = subprocess.Popen([str(AA), "replay", str(bag), "--domain", str(domain), "--hold", "30"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("replay_listener", context=ctx)
+    got = {}
+    node.create_subscription(CandidateBank, qos.BANK_TOPIC, lambda m: got.setdefault(m.bank_id, m),
+                             qos.BANK_QOS)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 30
+        while len(got) < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        executor.shutdown()
+        thread.join(timeout=5)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        replay.terminate()
+        out = replay.communicate(timeout=30)[0]
+    assert sorted(got) == ["bank-0", "bank-1", "bank-2"], out
+    assert [c.candidate_id for c in got["bank-2"].candidates] == ["c2-0", "c2-1", "c2-2"]
