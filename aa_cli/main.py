@@ -254,7 +254,11 @@ def main(argv=None) -> int:
     if getattr(args, "validators", 1) < 1:
         print("error: --validators must be >= 1", file=sys.stderr)
         return 2
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # output piped into head / less that closed early
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -154,7 +154,7 @@ def test_same_trial_twice_is_deterministic(sim, cube, emb):
 
 
 def test_heavy_cube_is_dropped(sim, cube):
-    # 100 kg needs ~1 kN of friction; two 70 N fingers at combined mu 4 give 560 N
+    # 100 kg needs ~1 kN of friction; two 70 N fingers at mu 2 give 280 N
     heavy = dataclasses.replace(cube, asset_id="cube5cm_100kg", mass=100.0)
     sim.set_object(heavy)
     res = sim.run(_centred_top_down())
@@ -162,6 +162,16 @@ def test_heavy_cube_is_dropped(sim, cube):
     assert res.failure_reason in ("dropped", "slipped")
     assert res.lift < 0.5
     assert res.failure_reason in FAILURE_REASONS
+
+
+def test_contact_friction_is_the_protocols(sim, cube):
+    # Two 70 N fingers at mu = 2 hold 280 N. With the lift's peak acceleration
+    # (about 8.3 m/s^2) 10 kg needs about 180 N and 20 kg about 360 N: the
+    # first must hold, the second must slip out. Had Bullet's friction product
+    # doubled mu (2 x 2 = 4, 560 N), both would hold.
+    for mass, should_pass in ((10.0, True), (20.0, False)):
+        sim.set_object(dataclasses.replace(cube, asset_id=f"cube5cm_{mass:g}kg", mass=mass))
+        assert sim.run(_centred_top_down()).passed is should_pass, mass
 
 
 def test_mug_handle_grasp_passes_and_repeats(sim, mug, emb):
