@@ -25,7 +25,9 @@ _LOG = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class ContactPairs:
     """Antipodal pairs: ``p``, ``q`` (n, 3) contacts, ``n_p``, ``n_q`` (n, 3) outward
-    normals, ``width`` (n,), ``alignment`` (n,) cosine to the closing axis,
+    normals, ``width`` (n,), ``alignment`` (n,) cosine of ``n_q`` to the closing
+    axis, ``flatness`` (n,) in [0, 1] (1 = planar neighbourhood at both
+    contacts), ``tangent`` (n, 3) principal surface direction at ``p``,
     ``piece`` (n,) collision piece of ``p``, ``score`` (n,)."""
 
     p: np.ndarray
@@ -34,6 +36,8 @@ class ContactPairs:
     n_q: np.ndarray
     width: np.ndarray
     alignment: np.ndarray
+    flatness: np.ndarray
+    tangent: np.ndarray
     piece: np.ndarray
     score: np.ndarray
 
@@ -44,23 +48,116 @@ class ContactPairs:
         return ContactPairs(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
 
 
+RAY_CHUNK = 16384   # rays per halfspace evaluation: bounds the (rays x planes) arrays
+PREFILTER_FACTOR = 4  # pairs kept for flatness / accessibility tests, per anchor wanted
+
+
+def local_frames(points: np.ndarray, normals: np.ndarray, k: int, tree=None, at=None):
+    """PCA frames of the ``k``-neighbourhood of each point (or of ``points[at]``).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Surface samples the neighbourhoods are taken from.
+    normals : (n, 3) float
+        Outward normals used to orient the PCA normal.
+    k : int
+    tree : scipy.spatial.cKDTree, optional
+        Tree over ``points``, when the caller has one.
+    at : (m,) int, optional
+        Indices of the points to compute frames for (default: all).
+
+    Returns
+    -------
+    pca_normal : (m, 3) float
+        Smallest-variance direction, oriented like ``normals``.
+    tangent : (n, 3) float
+        Largest-variance direction.
+    variation : (n,) float
+        Surface variation lambda_min / sum(lambda) in [0, 1/3]: 0 on a plane.
+    """
+    from scipy.spatial import cKDTree
+
+    tree = tree or cKDTree(points)
+    at = np.arange(len(points)) if at is None else np.asarray(at)
+    k = min(k, len(points))
+    _, idx = tree.query(points[at], k=k)
+    nb = points[idx]                                    # (m, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred) / k
+    evals, evecs = np.linalg.eigh(cov)                  # ascending eigenvalues
+    pca_normal = evecs[:, :, 0]
+    flip = np.einsum("ij,ij->i", pca_normal, normals[at]) < 0
+    pca_normal[flip] *= -1
+    variation = evals[:, 0] / np.maximum(evals.sum(axis=1), 1e-18)
+    return pca_normal, evecs[:, :, 2], variation
+
+
 def find_contact_pairs(solid: ConvexSolid, emb: Embodiment, rng: np.random.Generator) -> ContactPairs:
-    """Sample the surface and pair every sample with its opposite contact."""
+    """Sample the surface and pair every sample with its opposite contact.
+
+    Filters, in order: the inward normal ray leaves the solid within the usable
+    opening; the exit normal lies in the friction cone; both open fingers have
+    room (the outward rays from both contacts stay clear of the solid for the
+    finger travel); then pairs are scored by alignment, flatness of both
+    contact neighbourhoods (PCA of ``local_frame_k`` neighbours) and width.
+    """
+    from scipy.spatial import cKDTree
+
     gen, grip = emb.generation, emb.gripper
     points, normals, piece = sample_solid_surface(solid, gen.surface_samples, rng)
     max_width = grip.max_width - 2 * gen.width_margin
-    # Start a hair inside so the ray begins in the solid even on a flat face.
-    t_exit, n_exit = solid.ray_exit(points - 1e-5 * normals, -normals, max_t=max_width)
+    t_exit = np.empty(len(points))
+    n_exit = np.empty_like(points)
+    for i in range(0, len(points), RAY_CHUNK):
+        sl = slice(i, i + RAY_CHUNK)
+        # Start a hair inside so the ray begins in the solid even on a flat face.
+        t_exit[sl], n_exit[sl] = solid.ray_exit(points[sl] - 1e-5 * normals[sl], -normals[sl],
+                                                max_t=max_width)
     width = t_exit + 1e-5
     alignment = np.einsum("ij,ij->i", n_exit, -normals)
     cos_cone = np.cos(np.radians(gen.friction_cone_deg))
     ok = np.isfinite(t_exit) & (width >= gen.min_width) & (width <= max_width) & (alignment >= cos_cone)
-    p, n_p, w, a, pc = points[ok], normals[ok], width[ok], alignment[ok], piece[ok]
-    q = p - w[:, None] * n_p
-    # Alignment dominates (friction margin); narrower pairs leave more
-    # clearance to the open fingers.
-    score = 0.7 * (a - cos_cone) / (1 - cos_cone + 1e-12) + 0.3 * (1 - w / max_width)
-    return ContactPairs(p, q, n_p, n_exit[ok], w, a, pc, score)
+    idx = np.flatnonzero(ok)
+    # Thin the pairs before the costlier tests: NMS on a provisional score
+    # keeps at most a few times the anchors the caller will keep.
+    provisional = alignment[idx] - width[idx] / max_width
+    idx = idx[non_maximum_suppression(points[idx], provisional, gen.nms_radius,
+                                      PREFILTER_FACTOR * gen.max_anchors)]
+    q = points[idx] - width[idx, None] * normals[idx]
+    # The open fingers stand (max_width - width) / 2 off each contact: the
+    # solid must not be in the way there, or the hand cannot straddle the pair.
+    travel = 0.5 * (grip.max_width - width[idx]) + gen.width_margin
+    clear_p = np.isinf(_entry(solid, points[idx] + 1e-4 * normals[idx], normals[idx], travel))
+    clear_q = np.isinf(_entry(solid, q + 1e-4 * n_exit[idx], n_exit[idx], travel))
+    keep = clear_p & clear_q
+    idx, q = idx[keep], q[keep]
+    if len(idx) == 0:
+        empty3 = np.empty((0, 3))
+        return ContactPairs(empty3, empty3, empty3, empty3, *(np.empty(0),) * 3, empty3,
+                            np.empty(0, dtype=int), np.empty(0))
+    tree = cKDTree(points)
+    # Frames only where pairs survived; q is not a sample, so its frame is
+    # that of its nearest sample's neighbourhood.
+    near_q = tree.query(q)[1]
+    _, tangent, var_p = local_frames(points, normals, gen.local_frame_k, tree, at=idx)
+    _, _, var_q = local_frames(points, normals, gen.local_frame_k, tree, at=near_q)
+    flatness = 1.0 - 3.0 * np.maximum(var_p, var_q)
+    w, a = width[idx], alignment[idx]
+    # Alignment dominates (friction margin); flat contacts seat the finger
+    # pads; narrower pairs leave more clearance to the open fingers.
+    score = (0.5 * (a - cos_cone) / (1 - cos_cone + 1e-12) + 0.3 * np.clip(flatness, 0, 1)
+             + 0.2 * (1 - w / max_width))
+    return ContactPairs(points[idx], q, normals[idx], n_exit[idx], w, a, flatness, tangent,
+                        piece[idx], score)
+
+
+def _entry(solid: ConvexSolid, origins, directions, max_t) -> np.ndarray:
+    out = np.empty(len(origins))
+    for i in range(0, len(origins), RAY_CHUNK):
+        sl = slice(i, i + RAY_CHUNK)
+        out[sl] = solid.first_entry(origins[sl], directions[sl], max_t[sl])
+    return out
 
 
 def hand_poses(pairs: ContactPairs, emb: Embodiment, rolls: int, depths: Sequence[float],
@@ -83,9 +180,12 @@ def hand_poses(pairs: ContactPairs, emb: Embodiment, rolls: int, depths: Sequenc
     grip = emb.gripper
     y = (pairs.q - pairs.p) / pairs.width[:, None]
     centre = 0.5 * (pairs.p + pairs.q)
-    # Any unit vector orthogonal to y as the zero-roll approach.
+    # Zero roll approaches along the surface's principal direction at p (made
+    # orthogonal to y); where that is degenerate, any orthogonal vector.
+    u0 = pairs.tangent - np.einsum("ij,ij->i", pairs.tangent, y)[:, None] * y
     helper = np.where(np.abs(y[:, [2]]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
-    u0 = np.cross(y, helper)
+    weak = np.linalg.norm(u0, axis=1) < 0.1
+    u0[weak] = np.cross(y[weak], helper[weak])
     u0 /= np.linalg.norm(u0, axis=1, keepdims=True)
     u1 = np.cross(y, u0)
     phase = rng.random(len(pairs)) * 2 * np.pi / rolls

@@ -33,7 +33,12 @@ def piece_from_mesh(mesh: MeshData) -> ConvexPiece:
     flip = (n @ centre - offsets) > 0
     n[flip] *= -1
     offsets[flip] *= -1
-    return ConvexPiece(n, offsets)
+    # A hull facet is split into several coplanar triangles: one plane each is
+    # enough, and every query is linear in the plane count.
+    key = np.round(np.column_stack([n, offsets]) * 1e7).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    first.sort()
+    return ConvexPiece(n[first], offsets[first])
 
 
 class ConvexSolid:
@@ -42,6 +47,13 @@ class ConvexSolid:
     def __init__(self, parts: Sequence[MeshData]):
         self.parts = tuple(parts)
         self.pieces = tuple(piece_from_mesh(p) for p in parts)
+        self.boxes = tuple((p.vertices.min(axis=0), p.vertices.max(axis=0)) for p in parts)
+
+    def _segment_meets_box(self, origins, directions, max_t, piece: int) -> np.ndarray:
+        lo, hi = self.boxes[piece]
+        ends = origins + directions * np.reshape(max_t, (-1, 1))
+        seg_lo, seg_hi = np.minimum(origins, ends), np.maximum(origins, ends)
+        return ((seg_lo <= hi + 1e-6) & (seg_hi >= lo - 1e-6)).all(axis=1)
 
     def signed_depth(self, points: np.ndarray, piece: int) -> np.ndarray:
         """(n,) max plane violation of ``points`` (n, 3) for one piece: < 0 inside."""
@@ -52,8 +64,10 @@ class ConvexSolid:
         """(n,) bool: point lies deeper than ``tol`` inside a piece other than ``own`` (n,)."""
         hidden = np.zeros(len(points), dtype=bool)
         for j in range(len(self.pieces)):
-            depth = self.signed_depth(points, j)
-            hidden |= (depth < -tol) & (own != j)
+            lo, hi = self.boxes[j]
+            near = np.flatnonzero((own != j) & ((points >= lo) & (points <= hi)).all(axis=1))
+            if len(near):
+                hidden[near] |= self.signed_depth(points[near], j) < -tol
         return hidden
 
     def ray_exit(self, origins: np.ndarray, directions: np.ndarray,
@@ -77,24 +91,30 @@ class ConvexSolid:
             Outward normal of the face the ray leaves through.
         """
         n = len(origins)
-        t_lo = np.empty((len(self.pieces), n))
-        t_hi = np.empty((len(self.pieces), n))
-        hi_normal = np.empty((len(self.pieces), n, 3))
+        t_lo = np.full((len(self.pieces), n), np.inf)
+        t_hi = np.full((len(self.pieces), n), -np.inf)
+        hi_normal = np.zeros((len(self.pieces), n, 3))
         for j, pc in enumerate(self.pieces):
-            denom = directions @ pc.normals.T            # (n, k)
-            num = pc.offsets - origins @ pc.normals.T     # (n, k): >= 0 inside the plane
+            # Only rays whose segment box meets the piece's box can touch it.
+            near = np.flatnonzero(self._segment_meets_box(origins, directions, max_t, j))
+            if len(near) == 0:
+                continue
+            o, d = origins[near], directions[near]
+            denom = d @ pc.normals.T                      # (m, k)
+            num = pc.offsets - o @ pc.normals.T           # (m, k): >= 0 inside the plane
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = num / denom
             leaving = denom > 1e-12
             entering = denom < -1e-12
             t_up = np.where(leaving, t, np.inf)
             arg = np.argmin(t_up, axis=1)
-            t_hi[j] = t_up[np.arange(n), arg]
-            hi_normal[j] = pc.normals[arg]
-            t_lo[j] = np.where(entering, t, -np.inf).max(axis=1)
+            t_hi[j, near] = t_up[np.arange(len(near)), arg]
+            hi_normal[j, near] = pc.normals[arg]
+            lo = np.where(entering, t, -np.inf).max(axis=1)
             # Parallel to a plane and outside it: the ray never enters this piece.
             never = (~leaving & ~entering & (num < 0)).any(axis=1)
-            t_lo[j, never] = np.inf
+            lo[never] = np.inf
+            t_lo[j, near] = lo
         # Walk the union of intervals from t = 0: jump to the furthest exit of
         # any interval that covers the current point until none does.
         cur = np.zeros(n)
@@ -112,3 +132,31 @@ class ConvexSolid:
         inside_at_start = ((t_lo <= eps) & (t_hi > 0)).any(axis=0)
         t_exit = np.where(inside_at_start & (cur <= max_t), cur, np.inf)
         return t_exit, normal
+
+    def first_entry(self, origins: np.ndarray, directions: np.ndarray, max_t: float) -> np.ndarray:
+        return first_entry(self, origins, directions, max_t)
+
+
+def first_entry(solid: ConvexSolid, origins: np.ndarray, directions: np.ndarray,
+                max_t) -> np.ndarray:
+    """Distance along each ray to where it first enters a piece (``inf`` if not within ``max_t``,
+    a float or an (n,) array).
+
+    Rays are expected to start outside the solid; a piece the ray starts in is ignored.
+    """
+    best = np.full(len(origins), np.inf)
+    max_t = np.broadcast_to(np.asarray(max_t, dtype=float), (len(origins),))
+    for j, pc in enumerate(solid.pieces):
+        near = np.flatnonzero(solid._segment_meets_box(origins, directions, max_t, j))
+        if len(near) == 0:
+            continue
+        denom = directions[near] @ pc.normals.T
+        num = pc.offsets - origins[near] @ pc.normals.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / denom
+        t_lo = np.where(denom < -1e-12, t, -np.inf).max(axis=1)
+        t_hi = np.where(denom > 1e-12, t, np.inf).min(axis=1)
+        never = ((np.abs(denom) <= 1e-12) & (num < 0)).any(axis=1)
+        hit = ~never & (t_lo <= t_hi) & (t_lo > 0) & (t_lo <= max_t[near])
+        best[near] = np.where(hit, np.minimum(best[near], t_lo), best[near])
+    return best

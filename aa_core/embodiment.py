@@ -44,6 +44,7 @@ class LiftProtocol:
 @dataclass(frozen=True)
 class GraspGeneration:
     surface_samples: int
+    local_frame_k: int
     max_anchors: int
     nms_radius: float
     rolls: int
@@ -125,6 +126,8 @@ def _check(emb: Embodiment) -> None:
     for name, vec in (("approach_axis", g.approach_axis), ("closing_axis", g.closing_axis)):
         if len(vec) != 3 or abs(sum(c * c for c in vec) - 1.0) > 1e-6:
             raise ConfigError(f"{where}: embodiment.{name} must be a unit 3-vector, got {vec}")
+    if gen.local_frame_k < 3:
+        raise ConfigError(f"{where}: generation.local_frame_k must be >= 3, got {gen.local_frame_k}")
     if len(g.tcp_offset) != 3:
         raise ConfigError(f"{where}: embodiment.tcp_offset must have 3 values")
     if not 0 < v.pass_lift <= v.lift_height:

@@ -179,3 +179,7 @@ class Bank:
     wall_time: float
     candidates: Tuple[Candidate, ...]
     notes: Tuple[str, ...] = field(default_factory=tuple)
+    metrics: Tuple[Tuple[str, float], ...] = ()
+
+    def metric(self, name: str, default: float = float("nan")) -> float:
+        return dict(self.metrics).get(name, default)

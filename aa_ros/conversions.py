@@ -188,6 +188,7 @@ def bank_msg(b: S.Bank, stamp=None) -> M.CandidateBank:
     m.tcp_offset = pose_msg(b.tcp_offset)
     m.seed = int(b.seed)
     m.funnel = funnel_msg(b.funnel)
+    m.metrics = metrics_msg(b.metrics)
     m.timing = [M.StageTiming(stage=k, seconds=float(v)) for k, v in b.timing]
     m.wall_time = float(b.wall_time)
     m.candidates = candidates_msg(b.candidates)
@@ -202,4 +203,5 @@ def bank_from_msg(m: M.CandidateBank) -> S.Bank:
                   tcp_offset=pose_from_msg(m.tcp_offset), seed=m.seed,
                   funnel=funnel_from_msg(m.funnel),
                   timing=tuple((t.stage, t.seconds) for t in m.timing), wall_time=m.wall_time,
-                  candidates=tuple(candidates_from_msg(m.candidates)), notes=tuple(m.notes))
+                  candidates=tuple(candidates_from_msg(m.candidates)), notes=tuple(m.notes),
+                  metrics=metrics_from_msg(m.metrics))

@@ -12,6 +12,7 @@ string ee_link              # link whose pose CandidateParams.ee_poses give
 geometry_msgs/Pose tcp_offset  # tool-centre point in the ee_link frame
 uint64 seed
 FunnelCounts funnel
+Metric[] metrics            # per-bank figures: pass_rate, clusters, separation_m, ... (named, extensible)
 StageTiming[] timing
 float64 wall_time           # s, candidate generation through serialization
 ActionCandidate[] candidates  # retained candidates, best first

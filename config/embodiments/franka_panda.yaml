@@ -29,7 +29,8 @@
       lift_steps: 200
       pass_lift: 0.95                      # pass when z_lift - z_close >= this
     generation:
-      surface_samples: 20000               # area-weighted samples on the surface
+      surface_samples: 100000              # area-weighted samples on the surface
+      local_frame_k: 64                    # neighbours of each sample for its PCA frame and curvature (>= 3)
       max_anchors: 800                     # contact points kept after NMS
       nms_radius: 0.005                    # non-maximum suppression radius
       rolls: 16                            # approach directions per contact pair (about the closing axis)
