@@ -48,6 +48,7 @@ class CoordinatorConfig:
     candidate_budget: int
     max_candidate_budget: int
     validator_batch: int
+    max_concurrent: int
     service_timeout: float
     output_dir: pathlib.Path
 
@@ -61,7 +62,7 @@ class CandidateNode(Node):
         super().__init__("aa_candidate_node")
         self.cfg = self._read_parameters()
         self._group = ReentrantCallbackGroup()
-        self._busy = threading.Lock()
+        self._slots = threading.BoundedSemaphore(self.cfg.max_concurrent)
         self._core_log = logging.getLogger("aa_candidate_node")
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
         self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
@@ -88,11 +89,14 @@ class CandidateNode(Node):
             candidate_budget=p("candidate_budget", 4000, "candidates per (asset, skill) when a request says 0"),
             max_candidate_budget=p("max_candidate_budget", 100000, "larger budgets are refused"),
             validator_batch=p("validator_batch", 64, "candidates per validation request"),
+            max_concurrent=p("max_concurrent_requests", 2,
+                             "annotations run at once; they share the validator pool"),
             service_timeout=p("service_timeout", 600.0, "s to wait for a stage or a validator"),
             output_dir=pathlib.Path(p("output_dir", "annotations", "bags are written under this folder")),
         )
-        if cfg.candidate_budget <= 0 or cfg.validator_batch <= 0 or cfg.service_timeout <= 0:
-            raise ConfigError("candidate_budget, validator_batch and service_timeout must be > 0")
+        if min(cfg.candidate_budget, cfg.validator_batch, cfg.service_timeout, cfg.max_concurrent) <= 0:
+            raise ConfigError("candidate_budget, validator_batch, max_concurrent_requests and "
+                              "service_timeout must be > 0")
         return cfg
 
     # ------------------------------------------------------------ entry points
@@ -126,8 +130,8 @@ class CandidateNode(Node):
         except AnnotateError as exc:
             result.success, result.message = False, str(exc)
             return result
-        if not self._busy.acquire(timeout=self.cfg.service_timeout):
-            result.success, result.message = False, "busy: another annotation is running"
+        if not self._slots.acquire(timeout=self.cfg.service_timeout):
+            result.success, result.message = False, "busy: every annotation slot stayed taken"
             return result
         try:
             banks, bag_path, summary = self._annotate(request, skills, emb, budget, feedback, cancelled)
@@ -141,7 +145,7 @@ class CandidateNode(Node):
             self.get_logger().error(f"internal error: {traceback.format_exc()}")
             result.success, result.message = False, f"internal error: {type(exc).__name__}: {exc}"
         finally:
-            self._busy.release()
+            self._slots.release()
         if not result.success:
             self.get_logger().warning(f"{request.asset_uri}: {result.message}")
         return result

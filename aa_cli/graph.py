@@ -47,6 +47,7 @@ class Graph:
         env = dict(os.environ)
         env["ROS_DOMAIN_ID"] = str(self.domain)
         env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(self.config_dir / "fastdds.xml"))
         env["PYTHONUNBUFFERED"] = "1"
         return env
 

@@ -64,13 +64,17 @@ def build_banks(candidates: Sequence[Candidate], anchor_ids: Sequence[str], asse
     banks = []
     for anchor, group in by_anchor.items():
         kept = retain(group)
+        simulated = sum(c.validation.simulated for c in group)
+        passed = sum(c.validation.passed for c in group)
         banks.append(Bank(
             bank_id=f"{asset_id[:8]}/{skill}/{anchor.split('/')[-1]}/{emb.name}/{seed}",
             asset_id=asset_id, asset_uri=asset_uri, anchor_id=anchor, skill=skill,
             embodiment=emb.name, ee_link=grip.ee_link, frame_id=frame_id,
             tcp_offset=Pose(tuple(grip.tcp_offset), (0.0, 0.0, 0.0, 1.0)), seed=seed,
             funnel=funnel(group, kept), timing=timing, wall_time=wall_time,
-            candidates=tuple(kept), notes=notes))
+            candidates=tuple(kept), notes=notes,
+            metrics=(("simulated", float(simulated)),
+                     ("pass_rate", passed / simulated if simulated else 0.0))))
     return banks
 
 

@@ -1,0 +1,67 @@
+"""A validator killed mid-batch: its work is re-dispatched, nothing is lost or counted twice."""
+import os
+import signal
+import time
+
+import pytest
+
+from aa_testing import MUG_URDF, wait_future
+
+pytestmark = pytest.mark.graph
+
+
+def test_worker_killed_mid_batch(tmp_path):
+    import threading
+
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+
+    from aa_cli.graph import Graph, random_domain
+    from aa_interfaces.action import Annotate
+
+    domain = random_domain()
+    graph = Graph(domain, validators=2, output_dir=tmp_path / "bags", log_dir=tmp_path / "logs").start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("pool_test", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        client = ActionClient(node, Annotate, "/aa/annotate")
+        assert client.wait_for_server(timeout_sec=60)
+        victim = next(p for p in graph.procs if "worker_id:=worker_0" in " ".join(p.args))
+        killed = threading.Event()
+
+        def on_feedback(msg):
+            # Kill once validation is under way, so worker_0 holds a batch.
+            if msg.feedback.stage == "validate" and msg.feedback.fraction > 0.3 and not killed.is_set():
+                os.kill(victim.pid, signal.SIGKILL)
+                killed.set()
+
+        budget = 1200
+        goal = Annotate.Goal(asset_uri=str(MUG_URDF), skills=["grasp"], seed=11, candidate_budget=budget)
+        handle = wait_future(client.send_goal_async(goal, feedback_callback=on_feedback), 60)
+        assert handle.accepted
+        result = wait_future(handle.get_result_async(), 600).result
+    finally:
+        executor.shutdown()
+        thread.join(timeout=5)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        graph.stop()
+    assert killed.is_set(), "validation finished before the worker could be killed"
+    assert victim.returncode == -signal.SIGKILL
+    assert result.success, result.message
+    banks = result.banks
+    assert sum(b.funnel.generated for b in banks) == budget
+    for b in banks:
+        metrics = {m.name: m.value for m in b.metrics}
+        # Every geometry-feasible candidate was simulated exactly once.
+        assert metrics["simulated"] == b.funnel.geometry_feasible
+    ids = [c.candidate_id for b in banks for c in b.candidates]
+    assert len(ids) == len(set(ids)) and ids
+    log = (tmp_path / "logs" / "aa_candidate_node.log").read_text()
+    assert "re-dispatching" in log
