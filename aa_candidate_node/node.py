@@ -21,6 +21,7 @@ from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
 from aa_core.antipodal_grasps import generate_grasp_candidates
+from aa_core.bimanual_grasps import generate_bimanual_candidates
 from aa_core.banks import build_banks, total_funnel
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import AnnotateError, ConfigError
@@ -37,7 +38,8 @@ from aa_ros.spin import run_node
 from .markers import bank_markers
 from .validator_pool import Cancelled, PoolError, ValidatorPool
 
-IMPLEMENTED_SKILLS = ("grasp",)
+GENERATORS = {"grasp": generate_grasp_candidates, "bi_grasp": generate_bimanual_candidates}
+IMPLEMENTED_SKILLS = tuple(GENERATORS)
 OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
 
 
@@ -151,7 +153,7 @@ class CandidateNode(Node):
         return result
 
     def _check_request(self, request):
-        skills = list(request.skills) or list(IMPLEMENTED_SKILLS)
+        skills = list(dict.fromkeys(request.skills)) or list(IMPLEMENTED_SKILLS)
         unknown = [s for s in skills if s not in SKILLS]
         if unknown:
             raise ConfigError(f"unknown skill(s) {unknown}; skills are {', '.join(SKILLS)}")
@@ -182,33 +184,77 @@ class CandidateNode(Node):
 
     def _annotate(self, request, skills, emb, budget, feedback, cancelled):
         t_start = time.monotonic()
-        timing = []
         seed = int(request.seed)
-
-        def stage(name, fraction, counts=FunnelCounts()):
-            if cancelled():
-                raise Cancelled()
-            feedback(stage=name, skill=",".join(skills), counts=counts, fraction=fraction)
-
-        def lap(name, t0):
-            timing.append((name, time.monotonic() - t0))
-            return time.monotonic()
-
-        stage("ground", 0.0)
+        if cancelled():
+            raise Cancelled()
+        feedback(stage="ground", skill=",".join(skills), counts=FunnelCounts(), fraction=0.0)
         t = time.monotonic()
         grounded = self._call(self._ground, GroundAsset.Request(asset_uri=request.asset_uri, seed=seed),
                               "ground")
         asset = asset_from_msg(grounded.asset)
         anchors = [anchor_from_msg(a) for a in grounded.anchors]
-        t = lap("ground", t)
+        ground_time = time.monotonic() - t
+        notes = ("floating end effector: IK/trajectory feasibility equals geometry feasibility",
+                 *asset.warnings)
+        banks, rejected, timings = [], [], []
+        for k, skill in enumerate(skills):
+            span = (0.02 + 0.93 * k / len(skills), 0.02 + 0.93 * (k + 1) / len(skills))
+            skill_banks, skill_rejected, timing = self._run_skill(
+                skill, grounded, asset, anchors, emb, budget, seed, span, feedback, cancelled, notes)
+            banks += skill_banks
+            rejected += skill_rejected
+            timings.append((skill, (("ground", ground_time),) + timing))
+        stamp = self.get_clock().now().to_msg()
+        bank_msgs = [bank_msg(b, stamp) for b in banks]
+        # Ann./min counts grounding and generation through serialization into messages.
+        wall = time.monotonic() - t_start
+        timing_of = dict(timings)
+        for m in bank_msgs:
+            m.wall_time = wall
+            m.timing = [StageTiming(stage=n, seconds=v) for n, v in timing_of[m.skill]]
 
-        stage("generate", 0.05)
-        candidates = generate_grasp_candidates(asset, emb, budget, seed, [a.anchor_id for a in anchors],
-                                               logger=self._core_log)
+        feedback(stage="record", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=0.96)
+        bag_path = self._bag_path(asset.name, asset.asset_id, seed)
+        retained = [c for b in banks for c in b.candidates]
+        markers = bank_markers(asset, retained, rejected, emb.gripper.approach_axis, stamp)
+        with BagWriter(bag_path) as bag:
+            for m in bank_msgs:
+                self._bank_pub.publish(m)
+                bag.write(qos.BANK_TOPIC, m)
+            bag.write(qos.MARKER_TOPIC, markers)
+        self._marker_pub.publish(markers)
+        f = total_funnel(banks)
+        summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
+                   f"{f.physics_validated} physics-validated, {f.retained} retained "
+                   f"in {len(banks)} banks ({wall:.1f} s)")
+        self.get_logger().info(summary)
+        feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
+        return bank_msgs, str(bag_path), summary
+
+    def _run_skill(self, skill, grounded, asset, anchors, emb, budget, seed, span, feedback,
+                   cancelled, notes):
+        """Generate, optimize, validate and rank one skill; returns (banks, rejected, timing)."""
+        lo, hi = span
+        timing = []
+        counts = FunnelCounts()
+
+        def stage(name, fraction):
+            if cancelled():
+                raise Cancelled()
+            feedback(stage=name, skill=skill, counts=counts, fraction=lo + (hi - lo) * fraction)
+
+        def lap(name, t0):
+            timing.append((name, time.monotonic() - t0))
+            return time.monotonic()
+
+        t = time.monotonic()
+        stage("generate", 0.0)
+        candidates = GENERATORS[skill](asset, emb, budget, seed, [a.anchor_id for a in anchors],
+                                       logger=self._core_log)
         t = lap("generate", t)
-        counts = FunnelCounts(generated=len(candidates))
+        counts.generated = len(candidates)
 
-        stage("optimize", 0.1, counts)
+        stage("optimize", 0.1)
         optimized = []
         for i in range(0, len(candidates), OPTIMIZE_CHUNK):
             req = OptimizeCandidates.Request(asset=grounded.asset, embodiment=emb.name,
@@ -219,51 +265,23 @@ class CandidateNode(Node):
         infeasible = [m for m in optimized if m.stage < STAGE_IK_FEASIBLE]
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
 
-        stage("validate", 0.2, counts)
+        stage("validate", 0.2)
 
         def progress(n_done, n_total):
-            feedback(stage="validate", skill=",".join(skills), counts=counts,
-                     fraction=0.2 + 0.7 * n_done / max(n_total, 1))
+            feedback(stage="validate", skill=skill, counts=counts,
+                     fraction=lo + (hi - lo) * (0.2 + 0.75 * n_done / max(n_total, 1)))
 
         validated = self._pool.validate(grounded.asset, emb.name, feasible, self.cfg.validator_batch,
                                         progress, cancelled)
         t = lap("validate", t)
 
-        stage("rank", 0.9, counts)
+        stage("rank", 0.95)
         everything = candidates_from_msg(validated) + candidates_from_msg(infeasible)
-        notes = ("floating end effector: IK/trajectory feasibility equals geometry feasibility",
-                 *asset.warnings)
-        wall = time.monotonic() - t_start
         banks = build_banks(everything, [a.anchor_id for a in anchors], asset.asset_id, asset.uri,
-                            asset.frame_id, "grasp", emb, seed, tuple(timing), wall, notes)
-        stamp = self.get_clock().now().to_msg()
-        bank_msgs = [bank_msg(b, stamp) for b in banks]
-        t = lap("rank", t)
-        # Ann./min counts generation through serialization into messages.
-        wall = time.monotonic() - t_start
-        for m in bank_msgs:
-            m.wall_time = wall
-            m.timing = [StageTiming(stage=k, seconds=v) for k, v in timing]
-
-        stage("record", 0.95, total_counts(bank_msgs))
-        bag_path = self._bag_path(asset.name, asset.asset_id, seed)
-        retained = [c for b in banks for c in b.candidates]
+                            asset.frame_id, skill, emb, seed, (), 0.0, notes)
+        lap("rank", t)
         rejected = [c for c in everything if not c.validation.passed]
-        markers = bank_markers(asset, retained, rejected, emb.gripper.approach_axis, stamp)
-        with BagWriter(bag_path) as bag:
-            for m in bank_msgs:
-                self._bank_pub.publish(m)
-                bag.write(qos.BANK_TOPIC, m)
-            bag.write(qos.MARKER_TOPIC, markers)
-        self._marker_pub.publish(markers)
-        lap("record", t)
-        f = total_funnel(banks)
-        summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
-                   f"{f.physics_validated} physics-validated, {f.retained} retained "
-                   f"in {len(banks)} banks ({wall:.1f} s)")
-        self.get_logger().info(summary)
-        feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
-        return bank_msgs, str(bag_path), summary
+        return banks, rejected, tuple(timing)
 
     def _bag_path(self, name: str, asset_id: str, seed: int) -> pathlib.Path:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "asset"

@@ -122,6 +122,9 @@ def find_contact_pairs(solid: ConvexSolid, emb: Embodiment, rng: np.random.Gener
     # Thin the pairs before the costlier tests: NMS on a provisional score
     # keeps at most a few times the anchors the caller will keep.
     provisional = alignment[idx] - width[idx] / max_width
+    # Scores tie on flat faces; break ties at random, not by sample order,
+    # which would concentrate the kept pairs on the first faces sampled.
+    provisional = np.round(provisional, 3) + 1e-4 * rng.random(len(idx))
     idx = idx[non_maximum_suppression(points[idx], provisional, gen.nms_radius,
                                       PREFILTER_FACTOR * gen.max_anchors)]
     q = points[idx] - width[idx, None] * normals[idx]
@@ -148,6 +151,7 @@ def find_contact_pairs(solid: ConvexSolid, emb: Embodiment, rng: np.random.Gener
     # pads; narrower pairs leave more clearance to the open fingers.
     score = (0.5 * (a - cos_cone) / (1 - cos_cone + 1e-12) + 0.3 * np.clip(flatness, 0, 1)
              + 0.2 * (1 - w / max_width))
+    score = np.round(score, 3) + 1e-4 * rng.random(len(score))
     return ContactPairs(points[idx], q, normals[idx], n_exit[idx], w, a, flatness, tangent,
                         piece[idx], score)
 

@@ -23,24 +23,31 @@ def rank_score(c: Candidate) -> float:
 
 
 def retain(candidates: Sequence[Candidate]) -> List[Candidate]:
-    """Validated candidates, best first, without near-duplicate hand poses."""
+    """Validated candidates, best first, without near-duplicates.
+
+    Two candidates are duplicates when every end effector's pose is within
+    :data:`DUPLICATE_DISTANCE` and :data:`DUPLICATE_ANGLE` of the other's.
+    """
     validated = [c for c in candidates if c.validation.passed and c.stage >= STAGE_PHYSICS_VALIDATED]
     validated.sort(key=lambda c: (-rank_score(c), c.candidate_id))
     kept: List[Candidate] = []
-    pos = np.empty((0, 3))
-    rot = np.empty((0, 3, 3))
+    hands = max((len(c.params.ee_poses) for c in validated), default=1)
+    pos = np.empty((0, hands, 3))
+    rot = np.empty((0, hands, 3, 3))
     for c in validated:
-        p = np.asarray(c.params.ee_poses[0].position)
-        r = quat_to_matrix(c.params.ee_poses[0].quat)
+        if len(c.params.ee_poses) != hands:
+            continue
+        p = np.array([e.position for e in c.params.ee_poses])
+        r = np.array([quat_to_matrix(e.quat) for e in c.params.ee_poses])
         if len(kept):
-            close = np.linalg.norm(pos - p, axis=1) < DUPLICATE_DISTANCE
+            close = (np.linalg.norm(pos - p, axis=2) < DUPLICATE_DISTANCE).all(axis=1)
             if close.any():
-                # Relative rotation angle from the trace of R_k^T R.
-                cos = (np.einsum("kij,ij->k", rot[close], r) - 1.0) / 2.0
-                if (np.arccos(np.clip(cos, -1.0, 1.0)) < DUPLICATE_ANGLE).any():
+                # Relative rotation angle of each hand from the trace of R_k^T R.
+                cos = (np.einsum("khij,hij->kh", rot[close], r) - 1.0) / 2.0
+                if (np.arccos(np.clip(cos, -1.0, 1.0)) < DUPLICATE_ANGLE).all(axis=1).any():
                     continue
         kept.append(c.replace(stage=STAGE_RETAINED, score=rank_score(c)))
-        pos = np.vstack([pos, p])
+        pos = np.concatenate([pos, p[None]])
         rot = np.concatenate([rot, r[None]])
     return kept
 

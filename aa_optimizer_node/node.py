@@ -1,6 +1,7 @@
 """aa_optimizer_node: /aa/optimize_candidates -> templated, collision-checked candidates."""
 from __future__ import annotations
 
+import logging
 import pathlib
 import threading
 
@@ -8,13 +9,13 @@ from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
 
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
-from aa_core.errors import ConfigError
-from aa_core.grasp_template import optimize_grasps
 from aa_core.gripper_collision import GripperCollisionChecker, load_gripper_model
 from aa_interfaces.srv import OptimizeCandidates
 from aa_ros import qos
 from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
 from aa_ros.spin import answer_errors, run_node
+
+from .templates import optimize_candidates
 
 
 class OptimizerNode(Node):
@@ -24,6 +25,7 @@ class OptimizerNode(Node):
             "config_dir", str(CONFIG_DIR),
             ParameterDescriptor(description="folder holding embodiments/<name>.yaml")).value)
         self._models = {}
+        self._log = logging.getLogger(self.get_name())
         self._lock = threading.Lock()
         self.create_service(OptimizeCandidates, qos.OPTIMIZE_SERVICE, answer_errors(self, self._optimize))
         self.get_logger().info("ready")
@@ -36,10 +38,8 @@ class OptimizerNode(Node):
         model = self._models[emb.name]
         asset = asset_from_msg(request.asset)
         checker = GripperCollisionChecker(model, asset.collision_parts, emb.validation.finger_open)
-        skills = {m.skill for m in request.candidates}
-        if skills - {"grasp"}:
-            raise ConfigError(f"optimizer has no template for skills {sorted(skills - {'grasp'})}")
-        out = optimize_grasps(candidates_from_msg(request.candidates), emb, model, checker)
+        out = optimize_candidates(candidates_from_msg(request.candidates), emb, model, checker,
+                                  self._log)
         response.success = True
         response.candidates = candidates_msg(out)
         return response

@@ -18,13 +18,17 @@ from rclpy.node import Node
 
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import ConfigError
+from aa_core.bimanual_sim import BimanualGripperSim
 from aa_core.floating_gripper import FloatingGripperSim
 from aa_interfaces.srv import ValidateCandidates
 from aa_ros import qos
 from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
 from aa_ros.spin import answer_errors, run_node
 
-from .grasp_validation import validate_grasps
+from .grasp_validation import validate_bimanual, validate_grasps
+
+VALIDATORS = {"grasp": (FloatingGripperSim, validate_grasps),
+              "bi_grasp": (BimanualGripperSim, validate_bimanual)}
 
 
 class ValidatorNode(Node):
@@ -45,22 +49,32 @@ class ValidatorNode(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"validator {self.worker_id} ready")
 
-    def _sim(self, emb) -> FloatingGripperSim:
-        if emb.name not in self._sims:
-            self._sims[emb.name] = FloatingGripperSim(emb, logger=logging.getLogger(self.get_name()))
-        return self._sims[emb.name]
+    def _sim(self, emb, kind):
+        """One simulator per (embodiment, kind), reused across requests."""
+        key = (emb.name, kind)
+        if key not in self._sims:
+            self._sims[key] = kind(emb, logger=logging.getLogger(self.get_name()))
+        return self._sims[key]
 
     def _validate(self, request, response):
         with self._lock:
             emb = load_embodiment(request.embodiment, self.config_dir)
             candidates = candidates_from_msg(request.candidates)
-            skills = {c.skill for c in candidates}
-            if skills - {"grasp"}:
-                raise ConfigError(f"no validator for skills {sorted(skills - {'grasp'})}")
-            sim = self._sim(emb)
-            sim.set_object(asset_from_msg(request.asset))
-            out = validate_grasps(sim, candidates, self.worker_id, emb.name,
-                                  emb.validation.protocol)
+            unknown = sorted({c.skill for c in candidates} - set(VALIDATORS))
+            if unknown:
+                raise ConfigError(f"no validator for skills {unknown}")
+            asset = asset_from_msg(request.asset)
+            out = [None] * len(candidates)
+            for skill, (kind, validate) in VALIDATORS.items():
+                idx = [i for i, c in enumerate(candidates) if c.skill == skill]
+                if not idx:
+                    continue
+                sim = self._sim(emb, kind)
+                sim.set_object(asset)
+                done = validate(sim, [candidates[i] for i in idx], self.worker_id, emb.name,
+                                emb.validation.protocol)
+                for i, c in zip(idx, done):
+                    out[i] = c
         response.success = True
         response.candidates = candidates_msg(out)
         return response
