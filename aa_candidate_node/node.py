@@ -22,10 +22,12 @@ from visualization_msgs.msg import MarkerArray
 
 from aa_core.antipodal_grasps import generate_grasp_candidates
 from aa_core.bimanual_grasps import generate_bimanual_candidates
-from aa_core.banks import build_banks, total_funnel
+from aa_core.augmentation import augment
+from aa_core.banks import build_banks, cluster_banks, total_funnel
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import AnnotateError, ConfigError
 from aa_core.schema import SKILLS, STAGE_IK_FEASIBLE
+from aa_core.symmetry import detect_rotational_symmetry
 from aa_interfaces.action import Annotate
 from aa_interfaces.msg import CandidateBank, FunnelCounts, StageTiming
 from aa_interfaces.srv import AnnotateAsset, GroundAsset, OptimizeCandidates
@@ -40,6 +42,8 @@ from .validator_pool import Cancelled, PoolError, ValidatorPool
 
 GENERATORS = {"grasp": generate_grasp_candidates, "bi_grasp": generate_bimanual_candidates}
 IMPLEMENTED_SKILLS = tuple(GENERATORS)
+# Skills whose validated candidates are perturbed and copied about symmetry axes.
+AUGMENTED_SKILLS = ("grasp",)
 OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
 
 
@@ -66,6 +70,7 @@ class CandidateNode(Node):
         self._group = ReentrantCallbackGroup()
         self._slots = threading.BoundedSemaphore(self.cfg.max_concurrent)
         self._core_log = logging.getLogger("aa_candidate_node")
+        self._symmetries = {}
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
         self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
                                             callback_group=self._group)
@@ -233,7 +238,10 @@ class CandidateNode(Node):
 
     def _run_skill(self, skill, grounded, asset, anchors, emb, budget, seed, span, feedback,
                    cancelled, notes):
-        """Generate, optimize, validate and rank one skill; returns (banks, rejected, timing)."""
+        """Generate, optimize, validate, augment and rank one skill.
+
+        Returns (banks, rejected candidates, timing).
+        """
         lo, hi = span
         timing = []
         counts = FunnelCounts()
@@ -253,35 +261,65 @@ class CandidateNode(Node):
                                        logger=self._core_log)
         t = lap("generate", t)
         counts.generated = len(candidates)
-
         stage("optimize", 0.1)
-        optimized = []
-        for i in range(0, len(candidates), OPTIMIZE_CHUNK):
-            req = OptimizeCandidates.Request(asset=grounded.asset, embodiment=emb.name,
-                                             candidates=candidates_msg(candidates[i:i + OPTIMIZE_CHUNK]))
-            optimized.extend(self._call(self._optimize, req, "optimize").candidates)
+        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates)
         t = lap("optimize", t)
-        feasible = [m for m in optimized if m.stage >= STAGE_IK_FEASIBLE]
-        infeasible = [m for m in optimized if m.stage < STAGE_IK_FEASIBLE]
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
-
         stage("validate", 0.2)
-
-        def progress(n_done, n_total):
-            feedback(stage="validate", skill=skill, counts=counts,
-                     fraction=lo + (hi - lo) * (0.2 + 0.75 * n_done / max(n_total, 1)))
-
-        validated = self._pool.validate(grounded.asset, emb.name, feasible, self.cfg.validator_batch,
-                                        progress, cancelled)
+        validated = self._validate_all(grounded.asset, emb, feasible, skill, counts, feedback,
+                                       (lo + 0.2 * (hi - lo), lo + 0.7 * (hi - lo)), cancelled)
         t = lap("validate", t)
+        everything = validated + infeasible
+        counts.physics_validated = sum(c.validation.passed for c in validated)
+
+        augmented = []
+        if skill in AUGMENTED_SKILLS and emb.augmentation.max_parents > 0:
+            stage("augment", 0.7)
+            extra = augment(asset, validated, emb, seed, self._symmetry(asset))
+            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra)
+            augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
+                                           feedback, (lo + 0.75 * (hi - lo), lo + 0.95 * (hi - lo)),
+                                           cancelled) + extra_infeasible
+            everything += augmented
+            t = lap("augment", t)
 
         stage("rank", 0.95)
-        everything = candidates_from_msg(validated) + candidates_from_msg(infeasible)
         banks = build_banks(everything, [a.anchor_id for a in anchors], asset.asset_id, asset.uri,
                             asset.frame_id, skill, emb, seed, (), 0.0, notes)
+        banks = cluster_banks(banks, emb, augmented)
         lap("rank", t)
         rejected = [c for c in everything if not c.validation.passed]
         return banks, rejected, tuple(timing)
+
+    def _optimize_all(self, asset_msg, emb, candidates):
+        """(feasible, infeasible) core candidates after the optimizer node."""
+        optimized = []
+        for i in range(0, len(candidates), OPTIMIZE_CHUNK):
+            req = OptimizeCandidates.Request(asset=asset_msg, embodiment=emb.name,
+                                             candidates=candidates_msg(candidates[i:i + OPTIMIZE_CHUNK]))
+            optimized.extend(self._call(self._optimize, req, "optimize").candidates)
+        out = candidates_from_msg(optimized)
+        return ([c for c in out if c.stage >= STAGE_IK_FEASIBLE],
+                [c for c in out if c.stage < STAGE_IK_FEASIBLE])
+
+    def _validate_all(self, asset_msg, emb, feasible, skill, counts, feedback, span, cancelled):
+        lo, hi = span
+
+        def progress(n_done, n_total):
+            feedback(stage="validate", skill=skill, counts=counts,
+                     fraction=lo + (hi - lo) * n_done / max(n_total, 1))
+
+        out = self._pool.validate(asset_msg, emb.name, candidates_msg(feasible),
+                                  self.cfg.validator_batch, progress, cancelled)
+        return candidates_from_msg(out)
+
+    def _symmetry(self, asset):
+        """Rotational symmetry of the asset (cached by asset id; None when there is none)."""
+        if asset.asset_id not in self._symmetries:
+            self._symmetries[asset.asset_id] = detect_rotational_symmetry(asset)
+            if len(self._symmetries) > 256:
+                self._symmetries.pop(next(iter(self._symmetries)))
+        return self._symmetries[asset.asset_id]
 
     def _bag_path(self, name: str, asset_id: str, seed: int) -> pathlib.Path:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "asset"

@@ -20,14 +20,22 @@ import time
 from aa_core.embodiment import CONFIG_DIR
 
 from .graph import Graph, random_domain
-from .summary import format_table, grasp_records, skill_figures
+from .summary import figures_json, format_asset, grasp_records, pair_figures
 
 GRAPH_START_TIMEOUT = 60.0
 
 
-def _expand_assets(items):
+def expand_assets(items) -> list:
+    """Paths, globs, and list files (``@file`` or ``*.txt``: one asset per line, # comments)."""
     out = []
     for item in items:
+        if item.startswith("@") or item.endswith((".txt", ".list")):
+            listing = pathlib.Path(item.lstrip("@"))
+            lines = listing.read_text().splitlines()
+            base = listing.parent
+            out.extend(str(base / l.strip()) if not pathlib.Path(l.strip()).is_absolute() else l.strip()
+                       for l in lines if l.strip() and not l.strip().startswith("#"))
+            continue
         matches = sorted(glob.glob(item)) if any(ch in item for ch in "*?[") else []
         out.extend(matches or [item])
     return out
@@ -46,10 +54,18 @@ def cmd_annotate(args) -> int:
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
+    from aa_core.metrics import format_rows, skill_rows
     from aa_interfaces.action import Annotate
     from aa_ros import qos
 
-    assets = _expand_assets(args.assets)
+    try:
+        assets = expand_assets(args.assets)
+    except OSError as exc:
+        print(f"error: cannot read asset list: {exc}", file=sys.stderr)
+        return 2
+    if not assets:
+        print("error: no assets given", file=sys.stderr)
+        return 2
     domain = args.domain if args.domain is not None else random_domain()
     out_dir = pathlib.Path(args.out).resolve()
     rclpy.init(args=None, domain_id=domain)
@@ -72,21 +88,24 @@ def cmd_annotate(args) -> int:
                     sys.stderr.write("error: the graph did not come up (run with --logs to see why)\n")
                     return 2
             _wait_for_validators(node, deadline)
-        reports, ok = [], True
-        for asset in assets:
-            report = _annotate_one(client, asset, args)
-            ok &= report["success"]
-            reports.append(report)
-            if not args.json:
-                if report["success"]:
-                    print(format_table(asset, report["skills"]))
-                    print(f"bag: {report['bag_path']}")
-                else:
-                    print(f"{asset}: FAILED: {report['message']}")
+        t0 = time.monotonic()
+        reports = BatchRunner(client, args, assets).run()
+        wall = time.monotonic() - t0
+        pairs = [p for r in reports for p in r.pop("_pairs")]
+        rows = skill_rows(pairs, wall_seconds=wall)
         if args.json:
-            json.dump({"domain": domain, "assets": reports}, sys.stdout, indent=1)
+            json.dump({"domain": domain, "wall_time": wall, "assets": reports,
+                       "skills": {k: v.__dict__ for k, v in rows.items()}}, sys.stdout, indent=1)
             sys.stdout.write("\n")
-        return 0 if ok else 1
+        else:
+            for r in reports:
+                print(r["_table"] if r["success"] else f"{r['asset']}: FAILED: {r['message']}")
+                if r["success"]:
+                    print(f"bag: {r['bag_path']}")
+            if len(reports) > 1:
+                print(f"\nbatch of {len(reports)} assets in {wall:.1f} s")
+                print(format_rows(rows))
+        return 0 if all(r["success"] for r in reports) else 1
     finally:
         if graph is not None:
             graph.stop()
@@ -96,6 +115,84 @@ def cmd_annotate(args) -> int:
         rclpy.try_shutdown()
 
 
+class BatchRunner:
+    """Keeps up to ``--parallel`` annotate goals in flight and shows one progress line."""
+
+    def __init__(self, client, args, assets):
+        self.client, self.args, self.assets = client, args, assets
+        self.status = {}
+        self.finished = 0
+        self._last_draw = 0.0
+
+    def _draw(self, force=False):
+        now = time.monotonic()
+        if not force and now - self._last_draw < 0.25:
+            return
+        self._last_draw = now
+        n = len(self.assets)
+        done = int(30 * self.finished / n)
+        bar = "#" * done + "-" * (30 - done)
+        active = "  ".join(f"{name} {stage} {100 * frac:.0f}%" for name, (stage, frac) in
+                           list(self.status.items())[:3])
+        _progress(f"[{bar}] {self.finished}/{n}  {active}")
+
+    def run(self) -> list:
+        from aa_interfaces.action import Annotate
+
+        queue = list(enumerate(self.assets))
+        inflight = {}
+        reports = [None] * len(self.assets)
+        while queue or inflight:
+            while queue and len(inflight) < max(1, self.args.parallel):
+                i, asset = queue.pop(0)
+                path = pathlib.Path(asset).expanduser()
+                name = path.name
+                goal = Annotate.Goal(asset_uri=str(path.resolve()) if path.exists() else asset,
+                                     skills=self.args.skills, embodiment=self.args.embodiment or "",
+                                     seed=self.args.seed, candidate_budget=self.args.budget)
+                self.status[name] = ("queued", 0.0)
+
+                def on_feedback(msg, name=name):
+                    self.status[name] = (msg.feedback.stage, msg.feedback.fraction)
+                    self._draw()
+
+                inflight[i] = (asset, name, self.client.send_goal_async(goal, feedback_callback=on_feedback),
+                               None)
+            for i, (asset, name, sent, result_future) in list(inflight.items()):
+                if result_future is None and sent.done():
+                    handle = sent.result()
+                    if not handle.accepted:
+                        reports[i] = self._report(asset, False, "goal rejected", None)
+                        del inflight[i]
+                        self.status.pop(name, None)
+                        self.finished += 1
+                        continue
+                    inflight[i] = (asset, name, sent, handle.get_result_async())
+                elif result_future is not None and result_future.done():
+                    result = result_future.result().result
+                    reports[i] = self._report(asset, bool(result.success), result.message, result)
+                    del inflight[i]
+                    self.status.pop(name, None)
+                    self.finished += 1
+                    self._draw(force=True)
+            time.sleep(0.02)
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
+        return reports
+
+    def _report(self, asset, success, message, result) -> dict:
+        banks = list(result.banks) if result is not None else []
+        pairs = pair_figures(asset, list(self.args.skills), success, banks)
+        report = {"asset": asset, "success": success, "message": message,
+                  "bag_path": result.bag_path if result is not None else "",
+                  "skills": figures_json(pairs), "_pairs": pairs,
+                  "_table": format_asset(asset, pairs)}
+        if self.args.json:
+            report["grasps"] = grasp_records(banks)
+            report.pop("_table")
+        return report
+
+
 def _wait_for_validators(node, deadline):
     from aa_ros import qos
 
@@ -103,39 +200,6 @@ def _wait_for_validators(node, deadline):
         if any(n.startswith(qos.VALIDATOR_PREFIX) for n, _ in node.get_service_names_and_types()):
             return
         time.sleep(0.2)
-
-
-def _annotate_one(client, asset: str, args) -> dict:
-    from aa_interfaces.action import Annotate
-
-    path = pathlib.Path(asset).expanduser()
-    goal = Annotate.Goal(asset_uri=str(path.resolve()) if path.exists() else asset,
-                         skills=args.skills, embodiment=args.embodiment or "",
-                         seed=args.seed, candidate_budget=args.budget)
-
-    def on_feedback(msg):
-        fb = msg.feedback
-        c = fb.counts
-        _progress(f"{path.name}: {fb.stage:<9} {100 * fb.fraction:5.1f}%  generated {c.generated} "
-                  f"feasible {c.geometry_feasible} validated {c.physics_validated}")
-
-    sent = client.send_goal_async(goal, feedback_callback=on_feedback)
-    while not sent.done():
-        time.sleep(0.01)
-    handle = sent.result()
-    if not handle.accepted:
-        return {"asset": asset, "success": False, "message": "goal rejected"}
-    res_future = handle.get_result_async()
-    while not res_future.done():
-        time.sleep(0.02)
-    result = res_future.result().result
-    if sys.stderr.isatty():
-        sys.stderr.write("\n")
-    report = {"asset": asset, "success": bool(result.success), "message": result.message,
-              "bag_path": result.bag_path, "skills": skill_figures(result.banks)}
-    if args.json:
-        report["grasps"] = grasp_records(result.banks)
-    return report
 
 
 def cmd_up(args) -> int:
@@ -217,16 +281,20 @@ def build_parser() -> argparse.ArgumentParser:
     cores = os.cpu_count() or 1
 
     a = sub.add_parser("annotate", help="annotate assets and write one bag per asset")
-    a.add_argument("assets", nargs="+", help="mesh or URDF paths (globs allowed)")
+    a.add_argument("assets", nargs="+",
+                   help="mesh or URDF paths, globs, or list files (@file or *.txt, one asset per line)")
     a.add_argument("--skills", nargs="+", default=["grasp"], help="skill families (default: grasp)")
     a.add_argument("--embodiment", default="", help="embodiment name under config/embodiments")
-    a.add_argument("--out", default="annotations", help="folder for bags (default ./annotations)")
+    a.add_argument("--out", default="annotations",
+                   help="folder for bags when this command starts the graph (default ./annotations)")
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--budget", type=int, default=0, help="candidates per skill (0: configured default)")
     a.add_argument("--json", action="store_true", help="print figures and every retained grasp as JSON")
     a.add_argument("--domain", type=int, default=None,
                    help="ROS domain of a running graph (default: start a private graph on a random domain)")
     a.add_argument("--validators", type=int, default=cores, help=f"validator processes (default {cores})")
+    a.add_argument("--parallel", type=int, default=2,
+                   help="assets annotated at once, sharing the validator pool (default 2)")
     a.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
     a.set_defaults(func=cmd_annotate)
 

@@ -1,24 +1,34 @@
-"""Figures the CLI prints: per-skill funnel, pass rate, retained annotations per minute."""
+"""What the CLI reports for each asset and for a batch."""
 from __future__ import annotations
 
 from typing import Dict, List
 
-FUNNEL_KEYS = ("generated", "geometry_feasible", "ik_feasible", "physics_validated", "retained")
+from aa_core.metrics import FUNNEL, PairFigures
 
 
-def skill_figures(banks) -> Dict[str, dict]:
-    """Per skill: funnel sums over the asset's banks, pass rate and Ann./min."""
-    out: Dict[str, dict] = {}
-    for b in banks:
-        s = out.setdefault(b.skill, {k: 0 for k in FUNNEL_KEYS} | {"wall_time": 0.0, "banks": 0})
-        for k in FUNNEL_KEYS:
-            s[k] += getattr(b.funnel, k)
-        # Every bank of one request carries the request's wall time.
-        s["wall_time"] = max(s["wall_time"], b.wall_time)
-        s["banks"] += 1
-    for s in out.values():
-        s["pass_rate"] = s["physics_validated"] / s["geometry_feasible"] if s["geometry_feasible"] else 0.0
-        s["retained_per_min"] = 60.0 * s["retained"] / s["wall_time"] if s["wall_time"] > 0 else 0.0
+def pair_figures(asset: str, skills: List[str], success: bool, banks) -> List[PairFigures]:
+    """One PairFigures per requested skill from an annotate result's banks."""
+    out = []
+    for skill in skills:
+        mine = [b for b in banks if b.skill == skill]
+        sums = {k: sum(getattr(b.funnel, k) for b in mine) for k in FUNNEL}
+        metrics = {m.name: m.value for b in mine for m in b.metrics}
+        clusters = metrics.get("asset_clusters")
+        out.append(PairFigures(asset=asset, skill=skill, succeeded=success, **sums,
+                               wall_time=max((b.wall_time for b in mine), default=0.0),
+                               clusters=int(clusters) if clusters is not None else None))
+    return out
+
+
+def figures_json(pairs: List[PairFigures]) -> Dict[str, dict]:
+    out = {}
+    for p in pairs:
+        d = {k: getattr(p, k) for k in FUNNEL}
+        d["pass_rate"] = p.physics_validated / p.ik_feasible if p.ik_feasible else 0.0
+        d["retained_per_min"] = 60.0 * p.retained / p.wall_time if p.wall_time > 0 else 0.0
+        d["wall_time"] = p.wall_time
+        d["clusters"] = p.clusters
+        out[p.skill] = d
     return out
 
 
@@ -26,27 +36,31 @@ def grasp_records(banks) -> List[dict]:
     out = []
     for b in banks:
         for c in b.candidates:
-            pose = c.params.ee_poses[0]
             metrics = {m.name: m.value for m in c.validation.metrics}
-            out.append({
-                "candidate_id": c.candidate_id, "bank_id": b.bank_id, "anchor_id": c.anchor_id,
-                "affordance": c.affordance, "frame": b.header.frame_id, "link": b.ee_link,
-                "position": [pose.position.x, pose.position.y, pose.position.z],
-                "quat_xyzw": [pose.orientation.x, pose.orientation.y, pose.orientation.z,
-                              pose.orientation.w],
+            poses = [{"position": [e.position.x, e.position.y, e.position.z],
+                      "quat_xyzw": [e.orientation.x, e.orientation.y, e.orientation.z, e.orientation.w]}
+                     for e in c.params.ee_poses]
+            rec = {
+                "candidate_id": c.candidate_id, "skill": c.skill, "bank_id": b.bank_id,
+                "anchor_id": c.anchor_id, "affordance": c.affordance, "frame": b.header.frame_id,
+                "link": b.ee_link, "end_effectors": list(c.params.end_effectors),
                 "width": c.params.widths[0] if len(c.params.widths) else None,
-                "score": c.score, "validated": c.validation.passed,
-                "lift": metrics.get("lift"), "slip": metrics.get("slip"),
-            })
+                "widths": list(c.params.widths), "score": c.score,
+                "validated": c.validation.passed, "lift": metrics.get("lift"),
+                "slip": metrics.get("slip"), "cluster_id": c.diversity.cluster_id,
+            }
+            rec.update(poses[0] if len(poses) == 1 else {"poses": poses})
+            out.append(rec)
     return out
 
 
-def format_table(asset: str, figures: Dict[str, dict]) -> str:
+def format_asset(asset: str, pairs: List[PairFigures]) -> str:
     head = (f"{'skill':<10} {'generated':>9} {'geom-feas':>9} {'validated':>9} {'retained':>8} "
-            f"{'pass %':>7} {'ret/min':>8} {'time s':>7}")
+            f"{'pass %':>7} {'ret/min':>8} {'clusters':>8} {'time s':>7}")
     lines = [asset, head]
-    for skill, s in figures.items():
+    for skill, s in figures_json(pairs).items():
+        clusters = "-" if s["clusters"] is None else str(s["clusters"])
         lines.append(f"{skill:<10} {s['generated']:>9} {s['geometry_feasible']:>9} "
                      f"{s['physics_validated']:>9} {s['retained']:>8} {100 * s['pass_rate']:>7.1f} "
-                     f"{s['retained_per_min']:>8.0f} {s['wall_time']:>7.1f}")
+                     f"{s['retained_per_min']:>8.0f} {clusters:>8} {s['wall_time']:>7.1f}")
     return "\n".join(lines)

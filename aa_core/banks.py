@@ -1,6 +1,7 @@
 """Ranking, de-duplication and the per-anchor banks with their funnel counts."""
 from __future__ import annotations
 
+import dataclasses
 from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
@@ -88,3 +89,41 @@ def build_banks(candidates: Sequence[Candidate], anchor_ids: Sequence[str], asse
 def total_funnel(banks: Sequence[Bank]) -> Funnel:
     f = [b.funnel for b in banks]
     return Funnel(*(sum(getattr(x, k) for x in f) for k in Funnel.__dataclass_fields__))
+
+
+def cluster_banks(banks: Sequence[Bank], emb: Embodiment, augmented: Sequence[Candidate]) -> List[Bank]:
+    """Cluster the retained candidates of one asset and skill across its banks.
+
+    Sets every retained candidate's ``diversity.cluster_id`` (clusters at
+    2 cm / 10 deg over the whole asset, see :mod:`aa_core.diversity`) and adds
+    to each bank's metrics its own cluster count, the asset's, the asset's
+    inter-cluster separation, and the augmented part of its funnel.
+    """
+    from .diversity import assign_cluster_ids, diversity_report
+
+    retained = [c for b in banks for c in b.candidates]
+    axis = emb.gripper.approach_axis
+    clustered = {c.candidate_id: c for c in assign_cluster_ids(retained, approach_axis=axis)}
+    report = diversity_report(retained, approach_axis=axis)
+    aug_ids = {c.candidate_id for c in augmented}
+    out = []
+    for b in banks:
+        cands = tuple(clustered[c.candidate_id] for c in b.candidates)
+        mine = [c for c in augmented if c.anchor_id == b.anchor_id]
+        extra = (
+            ("clusters", float(len({c.diversity.cluster_id for c in cands}))),
+            ("asset_clusters", float(report.clusters)),
+            ("asset_separation_m", _finite(report.mean_inter_cluster_separation_m)),
+            ("asset_separation_deg", _finite(report.mean_inter_cluster_separation_deg)),
+            ("asset_approach_coverage", float(report.approach_coverage)),
+            ("augmented_generated", float(len(mine))),
+            ("augmented_feasible", float(sum(c.stage >= STAGE_IK_FEASIBLE for c in mine))),
+            ("augmented_validated", float(sum(c.validation.passed for c in mine))),
+            ("augmented_retained", float(sum(c.candidate_id in aug_ids for c in cands))),
+        )
+        out.append(dataclasses.replace(b, candidates=cands, metrics=b.metrics + extra))
+    return out
+
+
+def _finite(x: float) -> float:
+    return float(x) if np.isfinite(x) else 0.0

@@ -54,10 +54,18 @@ class GraspGeneration:
 
 
 @dataclass(frozen=True)
+class Augmentation:
+    max_parents: int
+    perturbations_per_grasp: int
+    symmetry_copies: int
+
+
+@dataclass(frozen=True)
 class Embodiment:
     gripper: Gripper
     validation: LiftProtocol
     generation: GraspGeneration
+    augmentation: Augmentation
     source: str
 
     @property
@@ -126,6 +134,9 @@ def _check(emb: Embodiment) -> None:
     for name, vec in (("approach_axis", g.approach_axis), ("closing_axis", g.closing_axis)):
         if len(vec) != 3 or abs(sum(c * c for c in vec) - 1.0) > 1e-6:
             raise ConfigError(f"{where}: embodiment.{name} must be a unit 3-vector, got {vec}")
+    a = emb.augmentation
+    if min(a.max_parents, a.perturbations_per_grasp, a.symmetry_copies) < 0:
+        raise ConfigError(f"{where}: augmentation counts must be >= 0")
     if gen.local_frame_k < 3:
         raise ConfigError(f"{where}: generation.local_frame_k must be >= 3, got {gen.local_frame_k}")
     if len(g.tcp_offset) != 3:
@@ -150,13 +161,14 @@ def load_embodiment(name: str, config_dir: pathlib.Path = CONFIG_DIR) -> Embodim
         raise ConfigError(f"unknown embodiment {name!r}; known: {', '.join(known) or 'none'}")
     path = emb_dir / f"{name}.yaml"
     params = read_ros_params(path)
-    for key in ("embodiment", "validation", "generation"):
+    for key in ("embodiment", "validation", "generation", "augmentation"):
         if key not in params:
             raise ConfigError(f"{path}: no {key!r} block")
     emb = Embodiment(
         gripper=_build(Gripper, params["embodiment"], f"{path}: embodiment"),
         validation=_build(LiftProtocol, params["validation"], f"{path}: validation"),
         generation=_build(GraspGeneration, params["generation"], f"{path}: generation"),
+        augmentation=_build(Augmentation, params["augmentation"], f"{path}: augmentation"),
         source=str(path),
     )
     _check(emb)

@@ -37,3 +37,7 @@
       friction_cone_deg: 20.0              # max angle between closing axis and contact normals
       min_width: 0.004                     # thinner contact pairs are rejected
       width_margin: 0.005                  # required clearance on each side when open
+    augmentation:                          # physics-aware augmentation of validated grasps
+      max_parents: 300                     # best validated grasps per bank that get augmented
+      perturbations_per_grasp: 1           # local perturbations (contact shift, yaw, width) each
+      symmetry_copies: 4                   # copies about a detected rotational symmetry axis (0: off)
