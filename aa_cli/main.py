@@ -49,14 +49,59 @@ def _progress(line: str) -> None:
     sys.stderr.flush()
 
 
-def cmd_annotate(args) -> int:
-    import rclpy
-    from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
+class GraphSession:
+    """An rclpy client on ``domain`` with an action client, and a private graph if none runs there."""
 
+    def __init__(self, args):
+        self.args = args
+        self.domain = args.domain if args.domain is not None else random_domain()
+        self.out_dir = pathlib.Path(args.out).resolve()
+        self.graph = None
+
+    def __enter__(self):
+        import rclpy
+        from rclpy.action import ActionClient
+        from rclpy.executors import SingleThreadedExecutor
+
+        from aa_interfaces.action import Annotate
+        from aa_ros import qos
+
+        rclpy.init(args=None, domain_id=self.domain)
+        self.node = rclpy.create_node("aa_cli")
+        self.client = ActionClient(self.node, Annotate, qos.ANNOTATE_ACTION)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spinner.start()
+        try:
+            if not self.client.wait_for_server(timeout_sec=1.0 if self.args.domain is not None else 0.0):
+                sys.stderr.write(f"starting the graph on ROS domain {self.domain} "
+                                 f"({self.args.validators} validators)\n")
+                self.graph = Graph(self.domain, self.args.validators, self.out_dir,
+                                   log_dir=self.out_dir / "logs" if self.args.logs else None).start()
+                deadline = time.monotonic() + GRAPH_START_TIMEOUT
+                while not self.client.wait_for_server(timeout_sec=0.5):
+                    if not self.graph.alive() or time.monotonic() > deadline:
+                        raise RuntimeError("the graph did not come up (run with --logs to see why)")
+                _wait_for_validators(self.node, deadline)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        import rclpy
+
+        if self.graph is not None:
+            self.graph.stop()
+        self.executor.shutdown()
+        self.spinner.join(timeout=5.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def cmd_annotate(args) -> int:
     from aa_core.metrics import format_rows, skill_rows
-    from aa_interfaces.action import Annotate
-    from aa_ros import qos
 
     try:
         assets = expand_assets(args.assets)
@@ -66,53 +111,29 @@ def cmd_annotate(args) -> int:
     if not assets:
         print("error: no assets given", file=sys.stderr)
         return 2
-    domain = args.domain if args.domain is not None else random_domain()
-    out_dir = pathlib.Path(args.out).resolve()
-    rclpy.init(args=None, domain_id=domain)
-    node = rclpy.create_node("aa_cli")
-    client = ActionClient(node, Annotate, qos.ANNOTATE_ACTION)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    graph = None
     try:
-        if not client.wait_for_server(timeout_sec=1.0 if args.domain is not None else 0.0):
-            sys.stderr.write(f"starting the graph on ROS domain {domain} "
-                             f"({args.validators} validators)\n")
-            graph = Graph(domain, args.validators, out_dir,
-                          log_dir=out_dir / "logs" if args.logs else None).start()
-            deadline = time.monotonic() + GRAPH_START_TIMEOUT
-            while not client.wait_for_server(timeout_sec=0.5):
-                if not graph.alive() or time.monotonic() > deadline:
-                    sys.stderr.write("error: the graph did not come up (run with --logs to see why)\n")
-                    return 2
-            _wait_for_validators(node, deadline)
-        t0 = time.monotonic()
-        reports = BatchRunner(client, args, assets).run()
-        wall = time.monotonic() - t0
-        pairs = [p for r in reports for p in r.pop("_pairs")]
-        rows = skill_rows(pairs, wall_seconds=wall)
-        if args.json:
-            json.dump({"domain": domain, "wall_time": wall, "assets": reports,
-                       "skills": {k: v.__dict__ for k, v in rows.items()}}, sys.stdout, indent=1)
-            sys.stdout.write("\n")
-        else:
-            for r in reports:
-                print(r["_table"] if r["success"] else f"{r['asset']}: FAILED: {r['message']}")
-                if r["success"]:
-                    print(f"bag: {r['bag_path']}")
-            if len(reports) > 1:
-                print(f"\nbatch of {len(reports)} assets in {wall:.1f} s")
-                print(format_rows(rows))
-        return 0 if all(r["success"] for r in reports) else 1
-    finally:
-        if graph is not None:
-            graph.stop()
-        executor.shutdown()
-        spinner.join(timeout=5.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with GraphSession(args) as session:
+            t0 = time.monotonic()
+            reports = BatchRunner(session.client, args, assets).run()
+            wall = time.monotonic() - t0
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    pairs = [p for r in reports for p in r.pop("_pairs")]
+    rows = skill_rows(pairs, wall_seconds=wall)
+    if args.json:
+        json.dump({"domain": session.domain, "wall_time": wall, "assets": reports,
+                   "skills": {k: v.__dict__ for k, v in rows.items()}}, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        for r in reports:
+            print(r["_table"] if r["success"] else f"{r['asset']}: FAILED: {r['message']}")
+            if r["success"]:
+                print(f"bag: {r['bag_path']}")
+        if len(reports) > 1:
+            print(f"\nbatch of {len(reports)} assets in {wall:.1f} s")
+            print(format_rows(rows))
+    return 0 if all(r["success"] for r in reports) else 1
 
 
 class BatchRunner:
@@ -274,6 +295,12 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from .bench import cmd_bench
+
+    return cmd_bench(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="aa", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -308,6 +335,21 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bank", help="summarise the banks in a bag")
     b.add_argument("bag")
     b.set_defaults(func=cmd_bank)
+
+    bn = sub.add_parser("bench", help="the paper's table over a suite of real assets, with the PyBullet bound")
+    bn.add_argument("--random", type=int, default=100, help="first N of pybullet_data's random_urdfs")
+    bn.add_argument("--no-everyday", action="store_true", help="leave out the everyday objects")
+    bn.add_argument("--skills", nargs="+", default=["grasp", "bi_grasp"])
+    bn.add_argument("--embodiment", default="")
+    bn.add_argument("--budget", type=int, default=0)
+    bn.add_argument("--seed", type=int, default=0)
+    bn.add_argument("--out", default="bench")
+    bn.add_argument("--domain", type=int, default=None)
+    bn.add_argument("--validators", type=int, default=cores)
+    bn.add_argument("--parallel", type=int, default=2)
+    bn.add_argument("--logs", action="store_true")
+    bn.add_argument("--json-out", default="", help="also write the figures to this JSON file")
+    bn.set_defaults(func=_bench, json=False)
 
     r = sub.add_parser("replay", help="republish a bag's banks and markers on their topics")
     r.add_argument("bag")

@@ -1,0 +1,125 @@
+"""`aa bench`: the paper's table over a suite of real assets, next to the PyBullet bound.
+
+The bound is measured in the same run, on the same machine: raw
+``stepSimulation`` rate of the floating hand holding the mug, divided by the
+physics steps one candidate needs under the protocol, times the validator
+count. Our throughput is candidates simulated per second of batch wall clock
+(grounding, generation, collision checks and recording included).
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+import pybullet_data
+
+# Everyday objects of pybullet_data that are object-sized as shipped (the
+# bunny, soccer ball and torus are modelled at 1-2 m and are left out).
+EVERYDAY = ("objects/mug.urdf", "duck_vhacd.urdf", "teddy_vhacd.urdf", "cube_small.urdf",
+            "sphere_small.urdf", "lego/lego.urdf", "jenga/jenga.urdf", "domino/domino.urdf")
+
+# Paper, audited suite (Pass %, Ready %, Ann./min, Accept#/Ready).
+PAPER = {"grasp": (60.3, 96.4, 800, 1220), "bi_grasp": (38.5, 90.5, 105, 390)}
+PAPER_CLUSTERS = {"grasp": 176}
+_NO_ROBUSTNESS = {}
+
+
+def suite(random_count: int, everyday: bool) -> list:
+    data = pathlib.Path(pybullet_data.getDataPath())
+    assets = [str(data / "random_urdfs" / f"{i:03d}" / f"{i:03d}.urdf") for i in range(random_count)]
+    if everyday:
+        assets += [str(data / rel) for rel in EVERYDAY if (data / rel).exists()]
+    return assets
+
+
+def measure_bound(seconds: float = 3.0) -> dict:
+    """Raw steps/s of the floating Panda hand holding pybullet_data's mug, one core.
+
+    The scene is measured in the state a passing grasp leaves it in (mug
+    lifted in the closed hand), so contact solving is part of every step.
+    """
+    from aa_core.antipodal_grasps import generate_grasp_candidates
+    from aa_core.asset_loading import load_asset
+    from aa_core.embodiment import load_embodiment
+    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial
+    from aa_core.grasp_template import optimize_grasps
+    from aa_core.gripper_collision import GripperCollisionChecker, load_gripper_model
+    from aa_core.schema import STAGE_IK_FEASIBLE
+
+    emb = load_embodiment("franka_panda")
+    v = emb.validation
+    steps = v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps
+    mug = load_asset(str(pathlib.Path(pybullet_data.getDataPath()) / "objects/mug.urdf"))
+    model = load_gripper_model(emb)
+    checker = GripperCollisionChecker(model, mug.collision_parts, v.finger_open)
+    cands = generate_grasp_candidates(mug, emb, 200, 0, ["a"] * len(mug.collision_parts))
+    feasible = [c for c in optimize_grasps(cands, emb, model, checker) if c.stage >= STAGE_IK_FEASIBLE]
+    with FloatingGripperSim(emb) as sim:
+        sim.set_object(mug)
+        for c in feasible:
+            pose = c.params.ee_poses[0]
+            if sim.run(GraspTrial(pose.position, pose.quat, c.params.widths[0]), **_NO_ROBUSTNESS).passed:
+                break
+        else:
+            raise RuntimeError("no mug grasp passed: cannot measure the held scene")
+        rates = [sim.steps_per_second(seconds / 3) for _ in range(3)]
+    rate = statistics.median(rates)
+    return {"steps_per_second": rate, "protocol_steps": steps, "bound_per_core": rate / steps}
+
+
+def cmd_bench(args) -> int:
+    from aa_core.metrics import format_rows, skill_rows
+
+    from .main import BatchRunner, GraphSession
+
+    assets = suite(args.random, not args.no_everyday)
+    bound = measure_bound()
+    sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
+                     f"{args.validators} validators\n")
+    with GraphSession(args) as session:
+        t0 = time.monotonic()
+        reports = BatchRunner(session.client, args, assets).run()
+        wall = time.monotonic() - t0
+    pairs = [p for r in reports for p in r.pop("_pairs")]
+    rows = skill_rows(pairs, wall_seconds=wall)
+    simulated = sum(p.ik_feasible for p in pairs)
+    ours = simulated / wall
+    bound_total = bound["bound_per_core"] * args.validators
+    failures = [(r["asset"], r["message"]) for r in reports if not r["success"]]
+    lines = [
+        f"suite: {len(assets)} assets ({args.random} random_urdfs"
+        f"{' + everyday objects' if not args.no_everyday else ''}), wall clock {wall:.0f} s, "
+        f"{args.validators} validators",
+        format_rows(rows),
+        "",
+        f"{'skill':<9} {'Pass % (paper)':>15} {'Ready % (paper)':>16} {'Ann/min (paper)':>16} "
+        f"{'Acc/Ready (paper)':>18} {'clusters (paper)':>17}",
+    ]
+    for skill, r in rows.items():
+        pp = PAPER.get(skill)
+        ref = (lambda k: f"({pp[k]:g})" if pp else "")
+        clusters = f"{r.median_clusters:.0f}" if r.median_clusters is not None else "-"
+        lines.append(
+            f"{skill:<9} {100 * r.pass_rate:>6.1f} {ref(0):>8} {100 * r.ready_rate:>7.1f} {ref(1):>8} "
+            f"{r.ann_per_min:>7.0f} {ref(2):>8} {r.accept_per_ready:>9.0f} {ref(3):>8} "
+            f"{clusters:>8} {('(' + str(PAPER_CLUSTERS[skill]) + ')') if skill in PAPER_CLUSTERS else '':>8}")
+    lines += [
+        "",
+        f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s (hand holding the mug, one core, "
+        f"median of 3) / {bound['protocol_steps']} steps per candidate = "
+        f"{bound['bound_per_core']:.1f} candidates/s per core, {bound_total:.1f}/s for "
+        f"{args.validators} validators",
+        f"ours: {simulated} candidates simulated in {wall:.0f} s = {ours:.1f}/s "
+        f"= {100 * ours / bound_total:.0f}% of the bound",
+        f"failed assets: {len(failures)}",
+    ] + [f"  {a}: {m}" for a, m in failures]
+    print("\n".join(lines))
+    if args.json_out:
+        pathlib.Path(args.json_out).write_text(json.dumps(
+            {"assets": len(assets), "wall_time": wall, "bound": bound, "throughput": ours,
+             "skills": {k: v.__dict__ for k, v in rows.items()}, "failures": failures,
+             "reports": reports}, indent=1))
+    return 0
