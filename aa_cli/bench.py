@@ -24,7 +24,6 @@ EVERYDAY = ("objects/mug.urdf", "duck_vhacd.urdf", "teddy_vhacd.urdf", "cube_sma
 # Paper, audited suite (Pass %, Ready %, Ann./min, Accept#/Ready).
 PAPER = {"grasp": (60.3, 96.4, 800, 1220), "bi_grasp": (38.5, 90.5, 105, 390)}
 PAPER_CLUSTERS = {"grasp": 176}
-_NO_ROBUSTNESS = {}
 
 
 def suite(random_count: int, everyday: bool) -> list:
@@ -44,14 +43,15 @@ def measure_bound(seconds: float = 3.0) -> dict:
     from aa_core.antipodal_grasps import generate_grasp_candidates
     from aa_core.asset_loading import load_asset
     from aa_core.embodiment import load_embodiment
-    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial
+    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial, RobustnessProtocol
     from aa_core.grasp_template import optimize_grasps
     from aa_core.gripper_collision import GripperCollisionChecker, load_gripper_model
     from aa_core.schema import STAGE_IK_FEASIBLE
 
     emb = load_embodiment("franka_panda")
     v = emb.validation
-    steps = v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps
+    # What a passing candidate runs: the lift protocol, then every robustness re-test.
+    steps = v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps + RobustnessProtocol().max_steps
     mug = load_asset(str(pathlib.Path(pybullet_data.getDataPath()) / "objects/mug.urdf"))
     model = load_gripper_model(emb)
     checker = GripperCollisionChecker(model, mug.collision_parts, v.finger_open)
@@ -61,7 +61,7 @@ def measure_bound(seconds: float = 3.0) -> dict:
         sim.set_object(mug)
         for c in feasible:
             pose = c.params.ee_poses[0]
-            if sim.run(GraspTrial(pose.position, pose.quat, c.params.widths[0]), **_NO_ROBUSTNESS).passed:
+            if sim.run(GraspTrial(pose.position, pose.quat, c.params.widths[0]), robustness=False).passed:
                 break
         else:
             raise RuntimeError("no mug grasp passed: cannot measure the held scene")
@@ -109,7 +109,7 @@ def cmd_bench(args) -> int:
     lines += [
         "",
         f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s (hand holding the mug, one core, "
-        f"median of 3) / {bound['protocol_steps']} steps per candidate = "
+        f"median of 3) / {bound['protocol_steps']} steps per passing candidate (lift + robustness) = "
         f"{bound['bound_per_core']:.1f} candidates/s per core, {bound_total:.1f}/s for "
         f"{args.validators} validators",
         f"ours: {simulated} candidates simulated in {wall:.0f} s = {ours:.1f}/s "

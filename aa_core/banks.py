@@ -17,9 +17,12 @@ SLIP_SCALE = 0.02                          # m of slip that halves a grasp's ran
 
 
 def rank_score(c: Candidate) -> float:
-    """Geometric quality discounted by the slip measured in simulation."""
-    slip = c.validation.metric("slip", 0.0)
-    slip = 0.0 if not np.isfinite(slip) else slip
+    """Geometric quality discounted by the slip measured in the lift and in the robustness tests."""
+    def metric(name):
+        x = c.validation.metric(name, 0.0)
+        return x if np.isfinite(x) else 0.0
+
+    slip = metric("slip") + metric("max_gravity_slip") + metric("max_disturbance_slip")
     return float(c.score / (1.0 + slip / SLIP_SCALE))
 
 

@@ -18,8 +18,10 @@ if str(_REPO) not in sys.path:
 
 from aa_core.embodiment import load_embodiment, resolve_data_uri
 from aa_core.errors import ConfigError, SimulationError
-from aa_core.floating_gripper import (FAILURE_REASONS, FloatingGripperSim, GraspTrial, TrialResult,
-                                      convex_inertia, extract_urdf_subtree)
+from aa_core.floating_gripper import (FAILURE_REASONS, ROBUSTNESS_REASONS, ROBUSTNESS_TESTS,
+                                      FloatingGripperSim, GraspTrial, RobustnessProtocol, TrialResult,
+                                      convex_inertia, extract_urdf_subtree, robustness_draws,
+                                      simplify_convex_hull)
 from aa_core.schema import Asset, MeshData
 from aa_core.se3 import matrix_to_quat, quat_to_matrix
 
@@ -195,3 +197,209 @@ def test_mug_body_is_too_wide(sim, mug):
     res = sim.run(GraspTrial(position=(0.0, 0.0, 0.06 + TCP), quat=quat, width=0.082))
     assert not res.passed
     assert res.failure_reason in ("penetration_at_start", "object_moved_on_approach")
+
+
+# ----------------------------------------------------------------------------
+# robustness re-tests
+
+_LIFT_FIELDS = ("passed", "failure_reason", "lift", "slip", "final_width", "steps")
+
+
+def _lift_part(res: TrialResult) -> tuple:
+    return tuple(getattr(res, k) for k in _LIFT_FIELDS)
+
+
+def _heavy(cube, mass):
+    return dataclasses.replace(cube, asset_id=f"cube5cm_{mass:g}kg", mass=mass)
+
+
+def test_robustness_draws_are_seeded_unit_vectors():
+    dirs, shake_dir, shake_axis = robustness_draws(3, 8)
+    assert dirs.shape == (8, 3) and np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
+    assert np.isclose(np.linalg.norm(shake_dir), 1.0) and np.isclose(np.linalg.norm(shake_axis), 1.0)
+    again = robustness_draws(3, 8)
+    assert all(np.array_equal(a, b) for a, b in zip((dirs, shake_dir, shake_axis), again))
+    assert not np.allclose(robustness_draws(4, 8)[0], dirs)
+    # uniform on the sphere: the mean of many directions is near the origin
+    many = robustness_draws(0, 4000)[0]
+    assert np.linalg.norm(many.mean(axis=0)) < 0.05
+
+
+def test_centred_cube_grasp_is_robust(sim, cube, emb):
+    sim.set_object(cube)
+    res = sim.run(_centred_top_down())
+    r = sim.robustness_protocol
+    assert res.passed and res.robust, res
+    assert res.gravity_tests_passed == res.gravity_tests_tried == r.gravity_directions == 8
+    assert res.disturbance_passed and res.robustness_failure == ""
+    assert res.max_gravity_slip < 0.005 and res.max_disturbance_slip < 0.005
+    assert res.robustness_steps == r.max_steps
+    # robustness steps are counted apart: the lift's count is unchanged
+    v = emb.validation
+    assert res.steps == v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps
+
+
+def test_robustness_leaves_the_lift_verdict_alone(sim, cube):
+    sim.set_object(cube)
+    full = sim.run(_centred_top_down())
+    lift_only = sim.run(_centred_top_down(), robustness=False)
+    assert _lift_part(full) == _lift_part(lift_only)
+    assert lift_only == TrialResult(*_lift_part(full))  # robustness fields at their defaults
+    assert not lift_only.robust and lift_only.gravity_tests_tried == 0
+
+
+def test_heavy_cube_lifts_but_is_not_robust(sim, cube):
+    # 12 kg: the lift needs 12 x (9.81 + 8.3) = 217 N of the 280 N of friction
+    # and passes; 1.5 g near the closing axis (177 N) exceeds the 140 N squeeze
+    # and pulls the object off one finger
+    sim.set_object(_heavy(cube, 12.0))
+    res = sim.run(_centred_top_down())
+    assert res.passed, res
+    assert not res.robust
+    test, _, reason = res.robustness_failure.partition(":")
+    assert test == "gravity" and reason in ROBUSTNESS_REASONS
+    assert res.gravity_tests_tried == res.gravity_tests_passed + 1
+    assert not res.disturbance_passed
+    # it stopped at the failing test, long before the full robustness schedule
+    assert res.robustness_steps < sim.robustness_protocol.max_steps / 2
+
+
+def test_robust_verdicts_over_seeds_separate_light_and_heavy_cubes(sim, cube):
+    trials = [dataclasses.replace(_centred_top_down(), seed=k) for k in range(4)]
+    for mass, robust in ((2.0, True), (14.0, False)):
+        sim.set_object(_heavy(cube, mass))
+        assert [sim.run(t).robust for t in trials] == [robust] * 4, mass
+
+
+def test_robustness_is_deterministic_in_the_seed(sim, cube, emb):
+    sim.set_object(_heavy(cube, 10.0))
+    trial = dataclasses.replace(_centred_top_down(), seed=7)
+    first = sim.run(trial)
+    assert first.gravity_tests_tried > 0
+    assert sim.run(trial) == first
+    with FloatingGripperSim(emb) as fresh:
+        fresh.set_object(_heavy(cube, 10.0))
+        assert fresh.run(trial) == first
+
+
+def test_reduced_grip_is_a_disturbance_failure(emb, cube):
+    # no gravity tests; 30% of 70 N per finger at mu 2 holds 84 N < 12 kg x g
+    protocol = RobustnessProtocol(gravity_directions=0, grip_factor=0.3)
+    with FloatingGripperSim(emb, robustness_protocol=protocol) as s:
+        s.set_object(_heavy(cube, 12.0))
+        res = s.run(_centred_top_down())
+        assert res.passed and not res.robust
+        assert res.gravity_tests_tried == 0 and not res.disturbance_passed
+        assert res.robustness_failure in ("reduced_grip:slipped", "reduced_grip:dropped",
+                                          "reduced_grip:lost_contact")
+        assert res.max_disturbance_slip > protocol.slip_tol or res.robustness_failure.endswith("contact")
+        s.set_object(cube)  # 0.2 kg: 2 N against 84 N
+        assert s.run(_centred_top_down()).robust
+
+
+def test_failed_lift_is_not_retested(sim, cube):
+    sim.set_object(cube)
+    res = sim.run(GraspTrial(position=(0.10, 0.0, TCP), quat=TOP_DOWN, width=CUBE))
+    assert not res.passed and not res.robust
+    assert res.gravity_tests_tried == 0 and res.robustness_steps == 0 and res.robustness_failure == ""
+
+
+def test_robustness_failure_names_are_known(sim, mug):
+    sim.set_object(mug)
+    quat = _quat_from_axes((0, 1, 0), (1, 0, 0), (0, 0, -1))
+    for seed in range(3):
+        res = sim.run(GraspTrial(position=(0.0, 0.065, 0.075 + TCP), quat=quat, width=0.012, seed=seed))
+        assert res.passed
+        if res.robust:
+            assert res.robustness_failure == ""
+        else:
+            test, _, reason = res.robustness_failure.partition(":")
+            assert test in ROBUSTNESS_TESTS and reason in ROBUSTNESS_REASONS
+
+
+def test_bad_robustness_protocol_is_a_config_error():
+    for bad in (dict(gravity_steps=0), dict(slip_tol=-1.0), dict(grip_factor=float("nan")),
+                dict(gravity_directions=2.5), dict(non_contact_iterations=0)):
+        with pytest.raises(ConfigError):
+            RobustnessProtocol(**bad)
+
+
+# ----------------------------------------------------------------------------
+# several trials in one world
+
+
+def _mixed_cube_trials():
+    return [_centred_top_down(),
+            GraspTrial(position=(0.10, 0.0, TCP), quat=TOP_DOWN, width=CUBE),       # air
+            GraspTrial(position=(0.0, 0.0, 0.0), quat=TOP_DOWN, width=CUBE),        # inside
+            dataclasses.replace(_centred_top_down(), seed=5),
+            GraspTrial(position=(0.0, 0.01, TCP + 0.01), quat=TOP_DOWN, width=CUBE)]
+
+
+def test_run_many_gives_runs_verdicts_in_order(emb, cube):
+    trials = _mixed_cube_trials()
+    with FloatingGripperSim(emb, parallel=3) as s:  # two groups, the second one short
+        s.set_object(cube)
+        one_by_one = [s.run(t) for t in trials]
+        batched = s.run_many(trials)
+        assert len(batched) == len(trials)
+        for a, b in zip(one_by_one, batched):
+            assert (a.passed, a.failure_reason, a.robust, a.steps) == (b.passed, b.failure_reason, b.robust, b.steps)
+            assert abs(a.lift - b.lift) < 1e-3
+        # run is untouched by the batch world living next to it
+        assert s.run(trials[0]) == one_by_one[0]
+        assert s.run_many([]) == []
+
+
+def test_run_many_of_one_slot_is_run(emb, cube):
+    trials = _mixed_cube_trials()
+    with FloatingGripperSim(emb, parallel=1) as s:
+        s.set_object(_heavy(cube, 10.0))
+        assert s.run_many(trials) == [s.run(t) for t in trials]
+
+
+def test_run_many_checks_every_pose_first(emb, cube):
+    with FloatingGripperSim(emb, parallel=2) as s:
+        with pytest.raises(SimulationError):
+            s.run_many([_centred_top_down()])
+        s.set_object(cube)
+        with pytest.raises(ConfigError):
+            s.run_many([_centred_top_down(), GraspTrial(position=(0.0, 0.0), quat=TOP_DOWN, width=CUBE)])
+    with pytest.raises(ConfigError):
+        FloatingGripperSim(emb, parallel=0)
+
+
+def test_run_many_switches_objects(emb, cube):
+    with FloatingGripperSim(emb, parallel=2) as s:
+        s.set_object(cube)
+        light = s.run_many([_centred_top_down()] * 2)
+        s.set_object(_heavy(cube, 100.0))
+        heavy = s.run_many([_centred_top_down()] * 2)
+    assert all(r.passed for r in light) and not any(r.passed for r in heavy)
+
+
+# ----------------------------------------------------------------------------
+# collision hull simplification (off by default)
+
+
+def test_simplified_hull_is_inside_and_close(mug):
+    pts = np.asarray(mug.collision_parts[0].vertices)
+    full = trimesh.convex.convex_hull(pts)
+    for tol in (0.0005, 0.002):
+        simple = simplify_convex_hull(pts, tol)
+        assert len(simple.vertices) < len(full.vertices)
+        # every original point is within tol outside the simplified hull, and every
+        # simplified vertex is one of the originals (so it is inside the full hull)
+        offsets = np.sum(simple.face_normals * simple.triangles[:, 0], axis=1)
+        outside = np.max(pts @ simple.face_normals.T - offsets, axis=1)
+        assert outside.max() <= tol + 1e-9
+        assert all(np.min(np.linalg.norm(pts - v, axis=1)) < 1e-12 for v in simple.vertices)
+    assert len(simplify_convex_hull(pts, 0.0).vertices) == len(full.vertices)
+
+
+def test_simplified_hulls_still_lift_the_cube(emb, cube):
+    with FloatingGripperSim(emb, hull_tolerance=0.001) as s:
+        s.set_object(cube)
+        assert s.run(_centred_top_down()).passed
+    with pytest.raises(ConfigError):
+        FloatingGripperSim(emb, hull_tolerance=-1.0)

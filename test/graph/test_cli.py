@@ -13,7 +13,8 @@ AA = pathlib.Path(sys.executable).parent / "aa"
 
 
 def test_aa_annotate_json_on_the_mug(tmp_path):
-    proc = subprocess.run([str(AA), "annotate", str(MUG_URDF), "--skills", "grasp", "--json",
+    # The README command plus a budget, to keep the suite short on 2 cores.
+    proc = subprocess.run([str(AA), "annotate", str(MUG_URDF), "--skills", "grasp", "--json", "--budget", "1200",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout)

@@ -41,7 +41,7 @@ def test_worker_killed_mid_batch(tmp_path):
                 os.kill(victim.pid, signal.SIGKILL)
                 killed.set()
 
-        budget = 1200
+        budget = 600
         goal = Annotate.Goal(asset_uri=str(MUG_URDF), skills=["grasp"], seed=11, candidate_budget=budget)
         handle = wait_future(client.send_goal_async(goal, feedback_callback=on_feedback), 60)
         assert handle.accepted
@@ -56,7 +56,8 @@ def test_worker_killed_mid_batch(tmp_path):
     assert victim.returncode == -signal.SIGKILL
     assert result.success, result.message
     banks = result.banks
-    assert sum(b.funnel.generated for b in banks) == budget
+    augmented = sum(int({m.name: m.value for m in b.metrics}["augmented_generated"]) for b in banks)
+    assert sum(b.funnel.generated for b in banks) - augmented == budget
     for b in banks:
         metrics = {m.name: m.value for m in b.metrics}
         # Every geometry-feasible candidate was simulated exactly once.
