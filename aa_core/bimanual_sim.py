@@ -46,7 +46,8 @@ from .embodiment import Embodiment, resolve_data_uri
 from .errors import AssetError, ConfigError, SimulationError
 from .floating_gripper import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION,
                                CONTACT_TOL, FAILURE_REASONS as SINGLE_HAND_FAILURES, GRAVITY,
-                               HAND_CONSTRAINT_FORCE, HAND_ERP, PENETRATION_TOL, convex_inertia,
+                               HAND_CONSTRAINT_FORCE, HAND_ERP, PENETRATION_TOL, _angle_between,
+                               _compose, _min_jerk, _quat_mul, _write_obj, convex_inertia,
                                extract_urdf_subtree)
 from .schema import Asset, Candidate
 from .se3 import matrix_to_quat, quat_to_matrix
@@ -133,20 +134,11 @@ class BimanualResult:
 
 
 # ----------------------------------------------------------------------------
-# Small pose helpers, copied from floating_gripper (x, y, z, w quaternions).
+# Small pose helpers (x, y, z, w quaternions); the rest are floating_gripper's.
 
 
-def _quat_mul(a, b) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
 
 
-def _compose(pa, qa, pb, qb) -> Tuple[np.ndarray, np.ndarray]:
-    return np.asarray(pa) + quat_to_matrix(qa) @ np.asarray(pb), _quat_mul(qa, qb)
 
 
 def _invert(pos, q) -> Tuple[np.ndarray, np.ndarray]:
@@ -154,19 +146,10 @@ def _invert(pos, q) -> Tuple[np.ndarray, np.ndarray]:
     return -(quat_to_matrix(qi) @ np.asarray(pos)), qi
 
 
-def _angle_between(qa, qb) -> float:
-    d = abs(float(np.dot(qa, qb)) / (np.linalg.norm(qa) * np.linalg.norm(qb)))
-    return 2.0 * float(np.arccos(min(1.0, d)))
 
 
-def _min_jerk(s: float) -> float:
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
-def _write_obj(path: pathlib.Path, mesh: trimesh.Trimesh) -> None:
-    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in mesh.vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
-    path.write_text("\n".join(lines) + "\n")
 
 
 def _convex_pieces(asset: Asset, log: logging.Logger) -> List[trimesh.Trimesh]:
