@@ -1,4 +1,4 @@
-"""Floating-gripper lift test on a cube and on pybullet_data's mug."""
+"""Floating-gripper lift test, robustness re-tests and batched runs, on a cube and on pybullet_data's mug."""
 import dataclasses
 import os
 import pathlib
