@@ -19,7 +19,7 @@ from .asset_loading import _origin, _resolve_mesh_path
 from .embodiment import Embodiment, resolve_data_uri
 from .errors import ConfigError
 from .schema import MeshData
-from .se3 import pose_matrix, transform
+from .se3 import transform
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,3 @@ class GripperCollisionChecker:
                 if coal.collide(shape, tf, part, self._identity, self._request, result):
                     return True
         return False
-
-
-def pose_to_matrix(position, quat) -> np.ndarray:
-    return pose_matrix(position, quat)

@@ -9,6 +9,8 @@ import time
 
 import pytest
 
+from aa_testing import spun_node
+
 AA = pathlib.Path(sys.executable).parent / "aa"
 
 
@@ -35,21 +37,6 @@ def graph(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ros(graph):
-    """A plain rclpy client node on the graph's domain, spun in a background thread."""
-    import threading
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=graph["domain"])
-    node = rclpy.create_node("aa_test_client", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    yield node
-    executor.shutdown()
-    thread.join(timeout=5)
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    """A plain rclpy client node on the graph's domain."""
+    with spun_node(graph["domain"], "aa_test_client") as node:
+        yield node

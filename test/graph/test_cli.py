@@ -6,7 +6,7 @@ import pathlib
 
 import pytest
 
-from aa_testing import MUG_URDF
+from aa_testing import MUG_URDF, spun_node
 
 pytestmark = pytest.mark.graph
 AA = pathlib.Path(sys.executable).parent / "aa"
@@ -44,11 +44,7 @@ def test_aa_annotate_json_on_the_mug(tmp_path):
 def test_aa_replay_republishes_a_bag(tmp_path):
     """Bank written by a core-only writer, replayed by `aa replay`, received over DDS."""
     import random
-    import threading
     import time
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
     from aa_interfaces.msg import ActionCandidate, CandidateBank
     from aa_ros import qos
@@ -63,25 +59,15 @@ def test_aa_replay_republishes_a_bag(tmp_path):
     domain = random.SystemRandom().randint(1, 101)
     replay = subprocess.Popen([str(AA), "replay", str(bag), "--domain", str(domain), "--hold", "30"],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("replay_listener", context=ctx)
     got = {}
-    node.create_subscription(CandidateBank, qos.BANK_TOPIC, lambda m: got.setdefault(m.bank_id, m),
-                             qos.BANK_QOS)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
     try:
-        deadline = time.monotonic() + 30
-        while len(got) < 3 and time.monotonic() < deadline:
-            time.sleep(0.1)
+        with spun_node(domain, "replay_listener") as node:
+            node.create_subscription(CandidateBank, qos.BANK_TOPIC,
+                                     lambda m: got.setdefault(m.bank_id, m), qos.BANK_QOS)
+            deadline = time.monotonic() + 30
+            while len(got) < 3 and time.monotonic() < deadline:
+                time.sleep(0.1)
     finally:
-        executor.shutdown()
-        thread.join(timeout=5)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
         replay.terminate()
         out = replay.communicate(timeout=30)[0]
     assert sorted(got) == ["bank-0", "bank-1", "bank-2"], out

@@ -5,31 +5,25 @@ import time
 
 import pytest
 
-from aa_testing import MUG_URDF, wait_future
+from aa_testing import MUG_URDF, spun_node, wait_future
 
 pytestmark = pytest.mark.graph
 
 
 def test_worker_killed_mid_batch(tmp_path):
+    import contextlib
     import threading
 
-    import rclpy
     from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
 
     from aa_cli.graph import Graph, random_domain
     from aa_interfaces.action import Annotate
 
     domain = random_domain()
+    stack = contextlib.ExitStack()
     graph = Graph(domain, validators=2, output_dir=tmp_path / "bags", log_dir=tmp_path / "logs").start()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("pool_test", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
     try:
+        node = stack.enter_context(spun_node(domain, "pool_test"))
         client = ActionClient(node, Annotate, "/aa/annotate")
         assert client.wait_for_server(timeout_sec=60)
         victim = next(p for p in graph.procs if "worker_id:=worker_0" in " ".join(p.args))
@@ -47,10 +41,7 @@ def test_worker_killed_mid_batch(tmp_path):
         assert handle.accepted
         result = wait_future(handle.get_result_async(), 600).result
     finally:
-        executor.shutdown()
-        thread.join(timeout=5)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        stack.close()
         graph.stop()
     assert killed.is_set(), "validation finished before the worker could be killed"
     assert victim.returncode == -signal.SIGKILL
