@@ -29,39 +29,26 @@ the same grasp can be tried with one hand only.
 from __future__ import annotations
 
 import logging
-import os
-import pathlib
-import shutil
-import tempfile
-import weakref
-from collections import OrderedDict
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import Optional
 
 import numpy as np
-import pybullet as p
-import trimesh
 
-from .embodiment import Embodiment, resolve_data_uri
-from .errors import AssetError, ConfigError, SimulationError
-from .floating_gripper import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION,
-                               CONTACT_TOL, FAILURE_REASONS as SINGLE_HAND_FAILURES, GRAVITY,
-                               HAND_CONSTRAINT_FORCE, HAND_ERP, PENETRATION_TOL, _angle_between,
-                               _compose, _min_jerk, _quat_mul, _write_obj, convex_inertia,
-                               extract_urdf_subtree)
+from .embodiment import Embodiment
+from .errors import ConfigError, SimulationError
+from .floating_gripper import FAILURE_REASONS as SINGLE_HAND_FAILURES
+from .hand_world import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION, GRAVITY,
+                         MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, check_pose, min_jerk)
 from .schema import Asset, Candidate
-from .se3 import matrix_to_quat, quat_to_matrix
+from .se3 import angle_between, quat_to_matrix
 
 _LOG = logging.getLogger(__name__)
 
 PROTOCOL = "floating_bimanual_lift"
 SIDES = ("left", "right")
 FAILURE_REASONS = SINGLE_HAND_FAILURES + ("hands_collide_at_start",)
-# Parking spots of the two hands between trials: far from the object and from
-# each other, so the broadphase drops every contact manifold of the last trial.
+# Parking spots of the two hands between trials: far from the object and from each other.
 PARK_POSITIONS = ((-50.0, 0.0, 100.0), (50.0, 0.0, 100.0))
-# Peak acceleration of the minimum-jerk profile is this times distance / duration^2.
-_MIN_JERK_PEAK_ACC = 10.0 / np.sqrt(3.0)
 
 
 @dataclass(frozen=True)
@@ -137,120 +124,8 @@ class BimanualResult:
 # Small pose helpers (x, y, z, w quaternions); the rest are floating_gripper's.
 
 
-
-
-
-
-def _invert(pos, q) -> Tuple[np.ndarray, np.ndarray]:
-    qi = np.array([-q[0], -q[1], -q[2], q[3]])
-    return -(quat_to_matrix(qi) @ np.asarray(pos)), qi
-
-
-
-
-
-
-
-
-def _convex_pieces(asset: Asset, log: logging.Logger) -> List[trimesh.Trimesh]:
-    hulls = []
-    for i, part in enumerate(asset.collision_parts):
-        v = np.asarray(part.vertices, dtype=float).reshape(-1, 3)
-        if len(v) < 4 or not np.all(np.isfinite(v)):
-            log.warning("asset %s: collision part %d has no usable vertices, skipped", asset.asset_id, i)
-            continue
-        try:
-            hulls.append(trimesh.convex.convex_hull(v))
-        except Exception as exc:  # qhull raises its own error types on flat input
-            log.warning("asset %s: collision part %d is degenerate (%s), skipped", asset.asset_id, i, exc)
-    if not hulls:
-        raise AssetError(f"asset {asset.asset_id}: no usable convex collision part")
-    return hulls
-
-
-def _check_pose(position, quat) -> Tuple[np.ndarray, np.ndarray]:
-    pos = np.asarray(position, dtype=float).reshape(-1)
-    q = np.asarray(quat, dtype=float).reshape(-1)
-    if pos.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))) \
-            or np.linalg.norm(q) < 1e-9:
-        raise ConfigError(f"bad hand pose: position {position}, quat {quat}")
-    return pos, q / np.linalg.norm(q)
-
-
-class _Hand:
-    """One floating hand: its body, finger joints and the constraint that carries it."""
-
-    def __init__(self, cid: int, urdf: pathlib.Path, emb: Embodiment, park: Sequence[float]):
-        self.cid, self.park, self._g = cid, tuple(park), emb.gripper
-        body = p.loadURDF(str(urdf), basePosition=list(park), useFixedBase=False, physicsClientId=cid)
-        if body < 0:
-            raise SimulationError(f"PyBullet could not load the hand subtree {urdf}")
-        self.body = body
-        joints, links = {}, {}
-        for j in range(p.getNumJoints(body, physicsClientId=cid)):
-            info = p.getJointInfo(body, j, physicsClientId=cid)
-            joints[info[1].decode()] = j
-            links[info[12].decode()] = j
-        missing = [n for n in self._g.finger_joints if n not in joints]
-        if missing:
-            raise ConfigError(f"{urdf}: finger joints {missing} not below {self._g.ee_link}")
-        self.fingers = [joints[n] for n in self._g.finger_joints]
-        self.collision_links = [l for l in [-1] + sorted(links.values())
-                                if p.getCollisionShapeData(body, l, physicsClientId=cid)]
-        for f in self.fingers:
-            p.changeDynamics(body, f, lateralFriction=1.0, physicsClientId=cid)
-        dyn = p.getDynamicsInfo(body, -1, physicsClientId=cid)
-        # base poses and constraint frames refer to the inertial frame, grasps to the link frame
-        self.link_in_com = _invert(np.asarray(dyn[3]), np.asarray(dyn[4]))
-        self.com_in_link = (np.asarray(dyn[3], dtype=float), np.asarray(dyn[4], dtype=float))
-        self.constraint = p.createConstraint(
-            body, -1, -1, -1, p.JOINT_FIXED, [0.0, 0.0, 0.0],
-            parentFramePosition=self.link_in_com[0].tolist(), childFramePosition=list(park),
-            parentFrameOrientation=self.link_in_com[1].tolist(),
-            childFrameOrientation=[0.0, 0.0, 0.0, 1.0], physicsClientId=cid)
-        p.changeConstraint(self.constraint, maxForce=HAND_CONSTRAINT_FORCE, physicsClientId=cid)
-
-    def pose(self) -> Tuple[np.ndarray, np.ndarray]:
-        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
-        return _compose(pos, orn, *self.link_in_com)
-
-    def place(self, pos, quat, finger: float) -> None:
-        """Teleport (link frame at ``pos, quat``) at rest with the fingers at ``finger``."""
-        com_pos, com_orn = _compose(pos, quat, *self.com_in_link)
-        p.resetBasePositionAndOrientation(self.body, com_pos.tolist(), com_orn.tolist(), physicsClientId=self.cid)
-        p.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.cid)
-        for f in self.fingers:
-            p.resetJointState(self.body, f, finger, 0.0, physicsClientId=self.cid)
-
-    def move_target(self, pos, quat) -> None:
-        p.changeConstraint(self.constraint, jointChildPivot=list(pos), jointChildFrameOrientation=list(quat),
-                           maxForce=HAND_CONSTRAINT_FORCE, physicsClientId=self.cid)
-
-    def drive_fingers(self, target: float, max_velocity: float) -> None:
-        # the speed clamp is always given: PyBullet keeps an omitted one from the previous command
-        for f in self.fingers:
-            p.setJointMotorControl2(self.body, f, p.POSITION_CONTROL, targetPosition=target,
-                                    force=self._g.finger_force, maxVelocity=max_velocity,
-                                    physicsClientId=self.cid)
-
-    def gap(self) -> float:
-        return float(sum(p.getJointState(self.body, f, physicsClientId=self.cid)[0] for f in self.fingers))
-
-    def penetration(self, other: int) -> float:
-        """Deepest signed distance (m) to body ``other``; 0 if apart."""
-        pts = p.getClosestPoints(self.body, other, 0.0, physicsClientId=self.cid)
-        return min((pt[8] for pt in pts), default=0.0)
-
-    def touching(self, other: int) -> List[int]:
-        pts = p.getClosestPoints(self.body, other, CONTACT_TOL, physicsClientId=self.cid)
-        return sorted({pt[3] for pt in pts})
-
-    def min_z(self) -> float:
-        return min(p.getAABB(self.body, l, physicsClientId=self.cid)[0][2] for l in self.collision_links)
-
-
 class BimanualGripperSim:
-    """One PyBullet DIRECT world holding two floating hands and one object.
+    """A PyBullet DIRECT world (:class:`~aa_core.hand_world.HandWorld`) with two floating hands.
 
     Parameters
     ----------
@@ -267,42 +142,13 @@ class BimanualGripperSim:
     """
 
     def __init__(self, emb: Embodiment, logger: Optional[logging.Logger] = None):
-        self._emb, self._g, self._v = emb, emb.gripper, emb.validation
+        self._g, self._v = emb.gripper, emb.validation
         self._log = logger or _LOG
-        self._cid = -1
-        self._tmp = pathlib.Path(tempfile.mkdtemp(prefix="aa_bimanual_"))
-        self._rm_tmp = weakref.finalize(self, shutil.rmtree, str(self._tmp), True)
-        self._shapes: "OrderedDict[str, tuple]" = OrderedDict()
-        self._shape_cache_size = 16
-        self._obj, self._obj_id = -1, ""
-        self._obj_rest = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
-        self._file_counter = 0
-        try:
-            self._connect()
-        except Exception:
-            self.close()
-            raise
-
-    def _connect(self) -> None:
-        cid = p.connect(p.DIRECT)
-        if cid < 0:
-            raise SimulationError("cannot start a PyBullet DIRECT server")
-        self._cid = cid
-        p.resetSimulation(physicsClientId=cid)
-        p.setTimeStep(self._v.time_step, physicsClientId=cid)
-        # same engine settings as the single hand (see floating_gripper): the
-        # hand constraints correct HAND_ERP of their error per step
-        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, erp=HAND_ERP, physicsClientId=cid)
-        p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
-        urdf_path = resolve_data_uri(self._g.urdf)
-        hand_urdf = self._tmp / f"{self._g.name}_{self._g.ee_link}.urdf"
-        hand_urdf.write_text(extract_urdf_subtree(urdf_path, self._g.ee_link))
-        self._hands = [_Hand(cid, hand_urdf, self._emb, park) for park in PARK_POSITIONS]
-
-    # -- object --------------------------------------------------------------
+        self._world = HandWorld(emb, PARK_POSITIONS, self._log)
+        self._hands = self._world.hands
 
     def set_object(self, asset: Asset) -> None:
-        """Build the body of ``asset`` (replacing the current object); same ``asset_id`` is a no-op.
+        """Build the body of ``asset`` (replacing the current object); the same ``asset_id`` is a no-op.
 
         Raises
         ------
@@ -311,74 +157,7 @@ class BimanualGripperSim:
         SimulationError
             PyBullet refused the shape or the body, or the simulator is closed.
         """
-        self._require_open()
-        if asset.asset_id == self._obj_id and self._obj >= 0:
-            return
-        if not asset.mass > 0.0 or not np.isfinite(asset.mass):
-            raise AssetError(f"asset {asset.asset_id}: mass must be > 0, got {asset.mass}")
-        cid = self._cid
-        shape, com, moments, axes = self._shape_for(asset)
-        if self._obj >= 0:
-            p.removeBody(self._obj, physicsClientId=cid)
-            self._obj, self._obj_id = -1, ""
-        body = p.createMultiBody(
-            baseMass=float(asset.mass), baseCollisionShapeIndex=shape, baseVisualShapeIndex=-1,
-            basePosition=[0.0, 0.0, 0.0], baseOrientation=[0.0, 0.0, 0.0, 1.0],
-            baseInertialFramePosition=com.tolist(),
-            baseInertialFrameOrientation=matrix_to_quat(axes).tolist(), physicsClientId=cid)
-        if body < 0:
-            raise SimulationError(f"PyBullet could not create the body of asset {asset.asset_id}")
-        p.changeDynamics(body, -1, lateralFriction=self._v.lateral_friction,
-                         localInertiaDiagonal=moments.tolist(), physicsClientId=cid)
-        self._obj, self._obj_id = body, asset.asset_id
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        self._obj_rest = (np.asarray(pos), np.asarray(orn))
-
-    def _shape_for(self, asset: Asset):
-        key = asset.asset_id
-        if key in self._shapes:
-            self._shapes.move_to_end(key)
-            return self._shapes[key]
-        hulls = _convex_pieces(asset, self._log)
-        files = []
-        for hull in hulls:
-            # Bullet caches meshes by file name for the life of the process
-            self._file_counter += 1
-            path = self._tmp / f"part_{os.getpid()}_{id(self)}_{self._file_counter}.obj"
-            _write_obj(path, hull)
-            files.append(str(path))
-        try:
-            shape = p.createCollisionShapeArray(
-                shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
-                meshScales=[[1.0, 1.0, 1.0]] * len(files), physicsClientId=self._cid)
-        finally:
-            for f in files:
-                pathlib.Path(f).unlink(missing_ok=True)
-        if shape < 0:
-            raise SimulationError(f"PyBullet could not build collision shapes of asset {key}")
-        moments, axes = convex_inertia(hulls, float(asset.mass), asset.center_of_mass)
-        entry = (shape, np.asarray(asset.center_of_mass, dtype=float), moments, axes)
-        self._shapes[key] = entry
-        stale = [k for k in self._shapes if k not in (key, self._obj_id)]
-        for old_key in stale[:max(0, len(self._shapes) - self._shape_cache_size)]:
-            p.removeCollisionShape(self._shapes.pop(old_key)[0], physicsClientId=self._cid)
-        return entry
-
-    def _obj_pose(self) -> Tuple[np.ndarray, np.ndarray]:
-        pos, orn = p.getBasePositionAndOrientation(self._obj, physicsClientId=self._cid)
-        return np.asarray(pos), np.asarray(orn)
-
-    def _reset(self) -> None:
-        """Object at rest at its asset pose, both hands parked, no contact history."""
-        cid = self._cid
-        p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
-        for hand in self._hands:
-            hand.place(hand.park, (0.0, 0.0, 0.0, 1.0), self._v.finger_open)
-            hand.move_target(hand.park, (0.0, 0.0, 0.0, 1.0))
-        p.resetBasePositionAndOrientation(self._obj, self._obj_rest[0].tolist(), self._obj_rest[1].tolist(),
-                                          physicsClientId=cid)
-        p.resetBaseVelocity(self._obj, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
-        p.performCollisionDetection(physicsClientId=cid)
+        self._world.set_object(asset)
 
     # -- the protocol --------------------------------------------------------
 
@@ -392,21 +171,22 @@ class BimanualGripperSim:
         ConfigError
             Malformed pose, or no active hand.
         """
-        self._require_open()
-        if self._obj < 0:
+        w = self._world
+        w.require_open()
+        if w.obj < 0:
             raise SimulationError("BimanualGripperSim.run: call set_object first")
         active = tuple(bool(a) for a in trial.active)
         if len(active) != 2 or not any(active):
             raise ConfigError(f"bad active hands {trial.active}: need two flags, at least one set")
-        v, cid, obj = self._v, self._cid, self._obj
-        grasps = [_check_pose(trial.left_position, trial.left_quat),
-                  _check_pose(trial.right_position, trial.right_quat)]
+        v, obj = self._v, w.obj
+        grasps = [check_pose(trial.left_position, trial.left_quat),
+                  check_pose(trial.right_position, trial.right_quat)]
         hands = [h for h, a in zip(self._hands, active) if a]
         grasps = [g for g, a in zip(grasps, active) if a]
         a_ee = np.asarray(self._g.approach_axis, dtype=float)
         pres = [pos - v.pregrasp_distance * (quat_to_matrix(q) @ a_ee) for pos, q in grasps]
 
-        self._reset()
+        w.reset()
         steps = 0
 
         def gaps() -> tuple:
@@ -430,91 +210,69 @@ class BimanualGripperSim:
         for hand, pre, (_, q) in zip(hands, pres, grasps):
             hand.move_target(pre, q)
             hand.drive_fingers(v.finger_open, finger_speed)
-        obj_p0, obj_q0 = self._obj_pose()
+        obj_p0, obj_q0 = w.obj_pose()
         for k in range(1, v.approach_steps + 1):
-            s = _min_jerk(k / v.approach_steps)
+            s = min_jerk(k / v.approach_steps)
             for hand, pre, (pos, q) in zip(hands, pres, grasps):
                 hand.move_target(pre + s * (pos - pre), q)
-            p.stepSimulation(physicsClientId=cid)
+            w.step()
             steps += 1
             if k % CHECK_EVERY == 0 or k == v.approach_steps:
-                obj_p, obj_q = self._obj_pose()
+                obj_p, obj_q = w.obj_pose()
                 if (np.linalg.norm(obj_p - obj_p0) > APPROACH_MOVE_TOL
-                        or _angle_between(obj_q, obj_q0) > APPROACH_TURN_TOL):
+                        or angle_between(obj_q, obj_q0) > APPROACH_TURN_TOL):
                     return fail("object_moved_on_approach")
 
         for hand in hands:
             hand.drive_fingers(0.0, finger_speed)
         for _ in range(v.close_steps):
-            p.stepSimulation(physicsClientId=cid)
+            w.step()
             steps += 1
         widths = gaps()
         # every active hand has to hold: a bimanual grasp with one idle hand is a different grasp
-        if not all(any(f in h.touching(obj) for f in h.fingers) for h in hands):
+        if not all(h.holds(obj) for h in hands):
             return fail("no_contact_after_close", widths=widths)
-        obj_close, q_close = self._obj_pose()
-        in_hand_close = [_compose(*_invert(*h.pose()), obj_close, (0.0, 0.0, 0.0, 1.0))[0] for h in hands]
+        obj_close, q_close = w.obj_pose()
+        in_hand_close = [w.obj_in(h) for h in hands]
 
-        p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
+        w.set_step(GRAVITY)
         for _ in range(v.hold_steps):
-            p.stepSimulation(physicsClientId=cid)
+            w.step()
             steps += 1
 
         duration = v.lift_steps * v.time_step
         # a free object below the hands only falls further from them if they never
         # decelerate harder than gravity pulls it (see floating_gripper)
-        can_stop_early = _MIN_JERK_PEAK_ACC * v.lift_height / duration ** 2 < abs(GRAVITY)
+        can_stop_early = MIN_JERK_PEAK_ACC * v.lift_height / duration ** 2 < abs(GRAVITY)
         hand_start = hands[0].pose()[0]
         lift_dir = np.array([0.0, 0.0, 1.0])
         for k in range(1, v.lift_steps + 1):
-            rise = v.lift_height * _min_jerk(k / v.lift_steps) * lift_dir
+            rise = v.lift_height * min_jerk(k / v.lift_steps) * lift_dir
             for hand, (pos, q) in zip(hands, grasps):
                 hand.move_target(pos + rise, q)
-            p.stepSimulation(physicsClientId=cid)
+            w.step()
             steps += 1
             if can_stop_early and k % CHECK_EVERY == 0 and k < v.lift_steps:
-                if self._dropped_for_good(hands, obj_close, hand_start):
+                if w.dropped_for_good(hands, obj_close, hand_start):
                     break
 
-        obj_end, q_end = self._obj_pose()
+        obj_end, q_end = w.obj_pose()
         lift = float(obj_end[2] - obj_close[2])
-        slip_active = [float(np.linalg.norm(_compose(*_invert(*h.pose()), obj_end, (0.0, 0.0, 0.0, 1.0))[0] - c))
+        slip_active = [float(np.linalg.norm(w.obj_in(h) - c))
                        for h, c in zip(hands, in_hand_close)]
         it = iter(slip_active)
         slips = tuple(next(it) if a else 0.0 for a in active)
-        tilt = _angle_between(q_end, q_close)
+        tilt = angle_between(q_end, q_close)
         if lift >= v.pass_lift:
             return BimanualResult(True, "", lift, float(max(slips)), slips, float(tilt), widths, steps)
         reason = "slipped" if any(h.touching(obj) for h in hands) else "dropped"
         return fail(reason, lift, slips, tilt, widths)
 
-    def _dropped_for_good(self, hands: Sequence[_Hand], obj_close: np.ndarray, hand_start: np.ndarray) -> bool:
-        """True once the object is below every hand, falling relative to them and too low to pass."""
-        cid = self._cid
-        if p.getAABB(self._obj, -1, physicsClientId=cid)[1][2] >= min(h.min_z() for h in hands):
-            return False
-        obj_v = p.getBaseVelocity(self._obj, physicsClientId=cid)[0][2]
-        if obj_v >= min(p.getBaseVelocity(h.body, physicsClientId=cid)[0][2] for h in hands):
-            return False
-        obj_z = p.getBasePositionAndOrientation(self._obj, physicsClientId=cid)[0][2]
-        sag = (obj_z - obj_close[2]) - (hands[0].pose()[0][2] - hand_start[2])
-        return sag < -(self._v.lift_height - self._v.pass_lift)
-
     # -- lifecycle -----------------------------------------------------------
-
-    def _require_open(self) -> None:
-        if self._cid < 0:
-            raise SimulationError("BimanualGripperSim is closed")
 
     def close(self) -> None:
         """Disconnect the physics server and delete the temporary files."""
-        if self._cid >= 0:
-            try:
-                p.disconnect(physicsClientId=self._cid)
-            except p.error:  # already gone with the process shutting down
-                pass
-            self._cid = -1
-        self._rm_tmp()
+        self._world.close()
 
     def __enter__(self) -> "BimanualGripperSim":
         return self

@@ -2,6 +2,8 @@
 trimesh's w-first quaternions are converted only where trimesh is called."""
 from __future__ import annotations
 
+from typing import Tuple
+
 import numpy as np
 
 
@@ -71,3 +73,47 @@ def rotation_about(axis, angle: float) -> np.ndarray:
     a = a / np.linalg.norm(a)
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+# Poses as (position, x y z w quaternion) pairs
+
+
+def quat_mul(a, b) -> np.ndarray:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+def quat_conj(q) -> np.ndarray:
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def compose(pa, qa, pb, qb) -> Tuple[np.ndarray, np.ndarray]:
+    """Pose a * pose b."""
+    return np.asarray(pa) + quat_to_matrix(qa) @ np.asarray(pb), quat_mul(qa, qb)
+
+
+def invert(pos, q) -> Tuple[np.ndarray, np.ndarray]:
+    qi = quat_conj(q)
+    return -(quat_to_matrix(qi) @ np.asarray(pos)), qi
+
+
+def angle_between(qa, qb) -> float:
+    d = abs(float(np.dot(qa, qb)) / (np.linalg.norm(qa) * np.linalg.norm(qb)))
+    return 2.0 * float(np.arccos(min(1.0, d)))
+
+
+def axis_angle_quat(axis, angle: float) -> np.ndarray:
+    """(4,) x, y, z, w rotation by ``angle`` (rad) about unit ``axis`` (3,)."""
+    h = 0.5 * float(angle)
+    return np.concatenate([np.asarray(axis, dtype=float) * np.sin(h), [np.cos(h)]])
+
+
+def unit(v) -> np.ndarray:
+    """``v`` (..., 3) scaled to unit length along its last axis (+z where it is zero)."""
+    v = np.asarray(v, dtype=float)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 1e-12, v / np.maximum(n, 1e-12), np.array([0.0, 0.0, 1.0]))

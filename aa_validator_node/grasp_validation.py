@@ -26,7 +26,8 @@ def validate_grasps(sim: FloatingGripperSim, candidates: Sequence[Candidate], va
                          width=c.params.widths[0], seed=trial_seed(c.candidate_id))
               for c in candidates]
     out = []
-    for c, r in zip(candidates, sim.run_many(trials, robustness=True)):
+    for c, trial in zip(candidates, trials):
+        r = sim.run(trial, robustness=True)
         passed = r.passed and r.robust
         reason = r.failure_reason or ("" if r.robust else f"robustness:{r.robustness_failure}")
         reached_disturbance = r.gravity_tests_tried > 0 and r.gravity_tests_passed == r.gravity_tests_tried

@@ -20,8 +20,8 @@ from aa_core.embodiment import load_embodiment, resolve_data_uri
 from aa_core.errors import ConfigError, SimulationError
 from aa_core.floating_gripper import (FAILURE_REASONS, ROBUSTNESS_REASONS, ROBUSTNESS_TESTS,
                                       FloatingGripperSim, GraspTrial, RobustnessProtocol, TrialResult,
-                                      convex_inertia, extract_urdf_subtree, robustness_draws,
-                                      simplify_convex_hull)
+                                      robustness_draws)
+from aa_core.hand_world import convex_inertia, extract_urdf_subtree
 from aa_core.schema import Asset, MeshData
 from aa_core.se3 import matrix_to_quat, quat_to_matrix
 
@@ -322,84 +322,3 @@ def test_bad_robustness_protocol_is_a_config_error():
                 dict(gravity_directions=2.5), dict(non_contact_iterations=0)):
         with pytest.raises(ConfigError):
             RobustnessProtocol(**bad)
-
-
-# ----------------------------------------------------------------------------
-# several trials in one world
-
-
-def _mixed_cube_trials():
-    return [_centred_top_down(),
-            GraspTrial(position=(0.10, 0.0, TCP), quat=TOP_DOWN, width=CUBE),       # air
-            GraspTrial(position=(0.0, 0.0, 0.0), quat=TOP_DOWN, width=CUBE),        # inside
-            dataclasses.replace(_centred_top_down(), seed=5),
-            GraspTrial(position=(0.0, 0.01, TCP + 0.01), quat=TOP_DOWN, width=CUBE)]
-
-
-def test_run_many_gives_runs_verdicts_in_order(emb, cube):
-    trials = _mixed_cube_trials()
-    with FloatingGripperSim(emb, parallel=3) as s:  # two groups, the second one short
-        s.set_object(cube)
-        one_by_one = [s.run(t) for t in trials]
-        batched = s.run_many(trials)
-        assert len(batched) == len(trials)
-        for a, b in zip(one_by_one, batched):
-            assert (a.passed, a.failure_reason, a.robust, a.steps) == (b.passed, b.failure_reason, b.robust, b.steps)
-            assert abs(a.lift - b.lift) < 1e-3
-        # run is untouched by the batch world living next to it
-        assert s.run(trials[0]) == one_by_one[0]
-        assert s.run_many([]) == []
-
-
-def test_run_many_of_one_slot_is_run(emb, cube):
-    trials = _mixed_cube_trials()
-    with FloatingGripperSim(emb, parallel=1) as s:
-        s.set_object(_heavy(cube, 10.0))
-        assert s.run_many(trials) == [s.run(t) for t in trials]
-
-
-def test_run_many_checks_every_pose_first(emb, cube):
-    with FloatingGripperSim(emb, parallel=2) as s:
-        with pytest.raises(SimulationError):
-            s.run_many([_centred_top_down()])
-        s.set_object(cube)
-        with pytest.raises(ConfigError):
-            s.run_many([_centred_top_down(), GraspTrial(position=(0.0, 0.0), quat=TOP_DOWN, width=CUBE)])
-    with pytest.raises(ConfigError):
-        FloatingGripperSim(emb, parallel=0)
-
-
-def test_run_many_switches_objects(emb, cube):
-    with FloatingGripperSim(emb, parallel=2) as s:
-        s.set_object(cube)
-        light = s.run_many([_centred_top_down()] * 2)
-        s.set_object(_heavy(cube, 100.0))
-        heavy = s.run_many([_centred_top_down()] * 2)
-    assert all(r.passed for r in light) and not any(r.passed for r in heavy)
-
-
-# ----------------------------------------------------------------------------
-# collision hull simplification (off by default)
-
-
-def test_simplified_hull_is_inside_and_close(mug):
-    pts = np.asarray(mug.collision_parts[0].vertices)
-    full = trimesh.convex.convex_hull(pts)
-    for tol in (0.0005, 0.002):
-        simple = simplify_convex_hull(pts, tol)
-        assert len(simple.vertices) < len(full.vertices)
-        # every original point is within tol outside the simplified hull, and every
-        # simplified vertex is one of the originals (so it is inside the full hull)
-        offsets = np.sum(simple.face_normals * simple.triangles[:, 0], axis=1)
-        outside = np.max(pts @ simple.face_normals.T - offsets, axis=1)
-        assert outside.max() <= tol + 1e-9
-        assert all(np.min(np.linalg.norm(pts - v, axis=1)) < 1e-12 for v in simple.vertices)
-    assert len(simplify_convex_hull(pts, 0.0).vertices) == len(full.vertices)
-
-
-def test_simplified_hulls_still_lift_the_cube(emb, cube):
-    with FloatingGripperSim(emb, hull_tolerance=0.001) as s:
-        s.set_object(cube)
-        assert s.run(_centred_top_down()).passed
-    with pytest.raises(ConfigError):
-        FloatingGripperSim(emb, hull_tolerance=-1.0)
