@@ -5,6 +5,7 @@ import pathlib
 from dataclasses import dataclass, fields
 from typing import Tuple
 
+import numpy as np
 import yaml
 
 from .errors import ConfigError
@@ -61,11 +62,111 @@ class Augmentation:
 
 
 @dataclass(frozen=True)
+class RobustnessProtocol:
+    """Robustness re-tests of a grasp that passed the lift (see :mod:`aa_core.floating_gripper`).
+
+    Attributes
+    ----------
+    gravity_directions : int
+        Random gravity directions tried (K).
+    gravity_scale : float
+        Gravity magnitude during those tests, in g (9.81 m/s^2).
+    gravity_steps : int
+        Steps each direction is held, the ramp included.
+    gravity_ramp_steps : int
+        Steps over which the load turns from the previous direction (the
+        first from 1 g down, as during the lift) to the next one; the last
+        direction's test then turns it back to 1 g down in as many steps.
+    slip_tol : float
+        Largest displacement (m) of the object's centre of mass in the hand
+        frame, counted from the start of the robustness tests.
+    penetration_tol : float
+        Deepest hand-object interpenetration (m) accepted at the end of a
+        sub-test. The Panda finger contacts are soft (30 kN/m in the URDF), so
+        the 70 N grip alone presses ~2.3 mm in.
+    shake_steps : int
+        Duration of the shake (one cycle; its peak acceleration is about
+        61 amplitude / duration^2, ~5 m/s^2 for the defaults).
+    shake_translation : float
+        Peak hand displacement of the shake (m).
+    shake_rotation : float
+        Peak hand rotation of the shake (rad), about an axis through the grasp
+        centre (the embodiment's TCP).
+    grip_factor : float
+        Finger force multiplier for the reduced-grip hold.
+    grip_steps : int
+        Steps of the reduced-grip hold.
+    coupling_force : float
+        Maximum force (N) of the finger coupling; far above any load the
+        fingers can hold by friction, so the coupling acts as a rigid rack.
+    coupling_erp : float
+        Fraction of the coupling's position error corrected per step.
+    settle_tol : float
+        A hold under a constant load (a gravity direction once its ramp is
+        over, the return upright, the reduced grip) ends early, as held, when
+        the object has moved less than this (m) in the hand frame over the last
+        :data:`~aa_core.hand_world.CHECK_EVERY` steps, and its slip so far plus
+        that creep rate kept up to the end of the hold stays within
+        ``slip_tol``. A constant load on a grasp at rest leaves it at rest;
+        0 runs every hold to its end.
+    non_contact_iterations : int
+        PyBullet ``numNonContactInnerIterations`` during these tests (the lift
+        keeps PyBullet's 1). With one pass, the outcome depends on the order in
+        which Bullet happens to list the hand's motors, limits and couplings
+        (adding one inert constraint to the world moved the robust count of
+        200 mug grasps from 153 to 172); from 2 passes on it no longer does.
+    """
+
+    gravity_directions: int = 8
+    gravity_scale: float = 1.5
+    gravity_steps: int = 60
+    gravity_ramp_steps: int = 20
+    slip_tol: float = 0.02
+    penetration_tol: float = 0.005
+    shake_steps: int = 60
+    shake_translation: float = 0.005
+    shake_rotation: float = float(np.deg2rad(5.0))
+    grip_factor: float = 0.5
+    grip_steps: int = 60
+    coupling_force: float = 1000.0
+    coupling_erp: float = 0.2
+    non_contact_iterations: int = 4
+    settle_tol: float = 0.0001
+
+    def __post_init__(self):
+        counts = {"gravity_directions": self.gravity_directions, "gravity_steps": self.gravity_steps,
+                  "shake_steps": self.shake_steps, "grip_steps": self.grip_steps,
+                  "non_contact_iterations": self.non_contact_iterations,
+                  "gravity_ramp_steps": self.gravity_ramp_steps}
+        for name, value in counts.items():
+            if not (np.isfinite(value) and float(value) == int(value)
+                    and value >= (0 if name == "gravity_directions" else 1)):
+                raise ConfigError(f"robustness.{name} must be a count (>= 1, directions >= 0), got {value}")
+        positive = {"gravity_scale": self.gravity_scale, "slip_tol": self.slip_tol,
+                    "penetration_tol": self.penetration_tol, "grip_factor": self.grip_factor,
+                    "coupling_force": self.coupling_force, "coupling_erp": self.coupling_erp}
+        for name, value in positive.items():
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"robustness.{name} must be > 0, got {value}")
+        for name in ("shake_translation", "shake_rotation", "settle_tol"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"robustness.{name} must be >= 0, got {value}")
+
+    @property
+    def max_steps(self) -> int:
+        """Steps of a grasp that passes every sub-test."""
+        back = self.gravity_ramp_steps if self.gravity_directions else 0
+        return self.gravity_directions * self.gravity_steps + back + self.shake_steps + self.grip_steps
+
+
+@dataclass(frozen=True)
 class Embodiment:
     gripper: Gripper
     validation: LiftProtocol
     generation: GraspGeneration
     augmentation: Augmentation
+    robustness: RobustnessProtocol
     source: str
 
     @property
@@ -114,7 +215,10 @@ def _build(cls, block: dict, where: str):
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{where}.{name}: bad value {value!r} ({exc})") from exc
         values[name] = value
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ConfigError as exc:  # checks of the dataclass itself
+        raise ConfigError(f"{where}: {exc}") from exc
 
 
 def _check(emb: Embodiment) -> None:
@@ -161,7 +265,7 @@ def load_embodiment(name: str, config_dir: pathlib.Path = CONFIG_DIR) -> Embodim
         raise ConfigError(f"unknown embodiment {name!r}; known: {', '.join(known) or 'none'}")
     path = emb_dir / f"{name}.yaml"
     params = read_ros_params(path)
-    for key in ("embodiment", "validation", "generation", "augmentation"):
+    for key in ("embodiment", "validation", "generation", "augmentation", "robustness"):
         if key not in params:
             raise ConfigError(f"{path}: no {key!r} block")
     emb = Embodiment(
@@ -169,6 +273,7 @@ def load_embodiment(name: str, config_dir: pathlib.Path = CONFIG_DIR) -> Embodim
         validation=_build(LiftProtocol, params["validation"], f"{path}: validation"),
         generation=_build(GraspGeneration, params["generation"], f"{path}: generation"),
         augmentation=_build(Augmentation, params["augmentation"], f"{path}: augmentation"),
+        robustness=_build(RobustnessProtocol, params["robustness"], f"{path}: robustness"),
         source=str(path),
     )
     _check(emb)

@@ -61,8 +61,8 @@ from typing import Optional, Tuple
 import numpy as np
 import pybullet as p
 
-from .embodiment import Embodiment
-from .errors import ConfigError, SimulationError
+from .embodiment import Embodiment, RobustnessProtocol
+from .errors import SimulationError
 from .hand_world import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION, GRAVITY,
                          MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, check_pose, min_jerk)
 from .schema import Asset
@@ -86,95 +86,6 @@ _SHAKE_PEAK = float(np.max(np.abs(np.sin(2.0 * np.pi * _SHAKE_GRID) * np.sin(np.
 def _shake_profile(s: float) -> float:
     """One smooth cycle in [-1, 1] for ``s`` in [0, 1], at rest (zero velocity) at both ends."""
     return float(np.sin(2.0 * np.pi * s) * np.sin(np.pi * s)) / _SHAKE_PEAK
-
-
-@dataclass(frozen=True)
-class RobustnessProtocol:
-    """Robustness re-tests of a grasp that passed the lift (see the module docstring).
-
-    Attributes
-    ----------
-    gravity_directions : int
-        Random gravity directions tried (K).
-    gravity_scale : float
-        Gravity magnitude during those tests, in g (9.81 m/s^2).
-    gravity_steps : int
-        Steps each direction is held, the ramp included.
-    gravity_ramp_steps : int
-        Steps over which the load turns from the previous direction (the
-        first from 1 g down, as during the lift) to the next one; the last
-        direction's test then turns it back to 1 g down in as many steps.
-    slip_tol : float
-        Largest displacement (m) of the object's centre of mass in the hand
-        frame, counted from the start of the robustness tests.
-    penetration_tol : float
-        Deepest hand-object interpenetration (m) accepted at the end of a
-        sub-test. The Panda finger contacts are soft (30 kN/m in the URDF), so
-        the 70 N grip alone presses ~2.3 mm in.
-    shake_steps : int
-        Duration of the shake (one cycle; its peak acceleration is about
-        61 amplitude / duration^2, ~5 m/s^2 for the defaults).
-    shake_translation : float
-        Peak hand displacement of the shake (m).
-    shake_rotation : float
-        Peak hand rotation of the shake (rad), about an axis through the grasp
-        centre (the embodiment's TCP).
-    grip_factor : float
-        Finger force multiplier for the reduced-grip hold.
-    grip_steps : int
-        Steps of the reduced-grip hold.
-    coupling_force : float
-        Maximum force (N) of the finger coupling; far above any load the
-        fingers can hold by friction, so the coupling acts as a rigid rack.
-    coupling_erp : float
-        Fraction of the coupling's position error corrected per step.
-    non_contact_iterations : int
-        PyBullet ``numNonContactInnerIterations`` during these tests (the lift
-        keeps PyBullet's 1). With one pass, the outcome depends on the order in
-        which Bullet happens to list the hand's motors, limits and couplings
-        (adding one inert constraint to the world moved the robust count of
-        200 mug grasps from 153 to 172); from 2 passes on it no longer does.
-    """
-
-    gravity_directions: int = 8
-    gravity_scale: float = 1.5
-    gravity_steps: int = 60
-    gravity_ramp_steps: int = 20
-    slip_tol: float = 0.02
-    penetration_tol: float = 0.005
-    shake_steps: int = 60
-    shake_translation: float = 0.005
-    shake_rotation: float = float(np.deg2rad(5.0))
-    grip_factor: float = 0.5
-    grip_steps: int = 60
-    coupling_force: float = 1000.0
-    coupling_erp: float = 0.2
-    non_contact_iterations: int = 4
-
-    def __post_init__(self):
-        counts = {"gravity_directions": self.gravity_directions, "gravity_steps": self.gravity_steps,
-                  "shake_steps": self.shake_steps, "grip_steps": self.grip_steps,
-                  "non_contact_iterations": self.non_contact_iterations,
-                  "gravity_ramp_steps": self.gravity_ramp_steps}
-        for name, value in counts.items():
-            if not (float(value) == int(value) and value >= (0 if name == "gravity_directions" else 1)):
-                raise ConfigError(f"robustness.{name} must be a count (>= 1, directions >= 0), got {value}")
-        positive = {"gravity_scale": self.gravity_scale, "slip_tol": self.slip_tol,
-                    "penetration_tol": self.penetration_tol, "grip_factor": self.grip_factor,
-                    "coupling_force": self.coupling_force, "coupling_erp": self.coupling_erp}
-        for name, value in positive.items():
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"robustness.{name} must be > 0, got {value}")
-        for name in ("shake_translation", "shake_rotation"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ConfigError(f"robustness.{name} must be >= 0, got {value}")
-
-    @property
-    def max_steps(self) -> int:
-        """Steps of a grasp that passes every sub-test."""
-        back = self.gravity_ramp_steps if self.gravity_directions else 0
-        return self.gravity_directions * self.gravity_steps + back + self.shake_steps + self.grip_steps
 
 
 @dataclass(frozen=True)
@@ -304,7 +215,8 @@ class FloatingGripperSim:
     logger : logging.Logger, optional
         Defaults to this module's logger.
     robustness_protocol : RobustnessProtocol, optional
-        Numbers of the robustness re-tests; defaults to ``RobustnessProtocol()``.
+        Numbers of the robustness re-tests; defaults to the embodiment's
+        ``robustness`` block.
 
     Raises
     ------
@@ -335,7 +247,7 @@ class FloatingGripperSim:
                  robustness_protocol: Optional[RobustnessProtocol] = None):
         self._g = emb.gripper
         self._v = emb.validation
-        self._r = robustness_protocol or RobustnessProtocol()
+        self._r = robustness_protocol or emb.robustness
         self._log = logger or _LOG
         self._world = HandWorld(emb, [PARK_POSITION], self._log)
         self._hand = self._world.hands[0]
@@ -513,6 +425,9 @@ class FloatingGripperSim:
             frac = np.arange(1, n + 1)[:, None] / ramp
             forces = np.where(frac >= 1.0, target_load, load["now"] + frac * (target_load - load["now"])).tolist()
             load["now"] = target_load
+            # a prescribed motion (the shake) has no settled state before its end
+            settle_from = n + 1 if before_step is not None else max(ramp, 1) + CHECK_EVERY
+            last = None
             for k in range(1, n + 1):
                 com = p.getBasePositionAndOrientation(obj, physicsClientId=cid)[0]
                 p.applyExternalForce(obj, -1, forces[k - 1], com, p.WORLD_FRAME, physicsClientId=cid)
@@ -521,10 +436,16 @@ class FloatingGripperSim:
                 w.step()
                 out["robustness_steps"] += 1
                 if k % CHECK_EVERY == 0 or k == n:
-                    slip = float(np.linalg.norm(w.obj_in(hand) - ref))
+                    now = w.obj_in(hand)
+                    slip = float(np.linalg.norm(now - ref))
                     out[slip_key] = max(out[slip_key], slip)
                     if slip > r.slip_tol:
                         return "slipped" if hand.holds(obj) else "dropped"
+                    if last is not None and k >= settle_from and k < n:
+                        creep = float(np.linalg.norm(now - last))
+                        if creep < r.settle_tol and slip + creep * (n - k) / CHECK_EVERY <= r.slip_tol:
+                            break
+                    last = now
             links, depth = hand.contact_state(obj)
             if not all(f in links for f in hand.fingers):
                 return "lost_contact"

@@ -28,6 +28,22 @@
       lift_height: 1.0
       lift_steps: 200
       pass_lift: 0.95                      # pass when z_lift - z_close >= this
+    robustness:                            # re-tests of a grasp that passed the lift (aa_core/floating_gripper.py)
+      gravity_directions: 8                # random load directions (K)
+      gravity_scale: 1.5                   # load in g along each direction
+      gravity_steps: 60                    # steps per direction, ramp included
+      gravity_ramp_steps: 20               # the load turns from the last direction over these steps
+      slip_tol: 0.02                       # m the object may move in the hand frame
+      penetration_tol: 0.005               # m hand-object interpenetration at a sub-test's end
+      shake_steps: 60                      # one smooth shake cycle about the grasp centre
+      shake_translation: 0.005             # m peak
+      shake_rotation: 0.08726646259971647  # rad peak (5 deg)
+      grip_factor: 0.5                     # finger force multiplier of the reduced-grip hold
+      grip_steps: 60
+      coupling_force: 1000.0               # N, the finger coupling standing in for the URDF mimic
+      coupling_erp: 0.2
+      non_contact_iterations: 4            # solver passes over the hand's joint constraints
+      settle_tol: 0.0001                   # m per 10 steps: a hold this still ends early, as held
     generation:
       surface_samples: 100000              # area-weighted samples on the surface
       local_frame_k: 64                    # neighbours of each sample for its PCA frame and curvature (>= 3)
