@@ -1,10 +1,12 @@
 """`aa bench`: the paper's table over a suite of real assets, next to the PyBullet bound.
 
-The bound is measured in the same run, on the same machine: raw
-``stepSimulation`` rate of the floating hand holding the mug, divided by the
-physics steps one candidate needs under the protocol, times the validator
-count. Our throughput is candidates simulated per second of batch wall clock
-(grounding, generation, collision checks and recording included).
+The bound is measured in the same run, on the same machine: the raw
+``stepSimulation`` rate of the floating hand holding the mug, times the
+validator count, divided by the physics steps the run's candidates took on
+average (failing trials stop early, settled holds end early). That is how
+many candidates per second the validators could simulate if they did nothing
+but step physics. Our throughput is candidates simulated per second of batch
+wall clock (grounding, generation, collision checks and recording included).
 """
 from __future__ import annotations
 
@@ -34,8 +36,8 @@ def suite(random_count: int, everyday: bool) -> list:
     return assets
 
 
-def measure_bound(seconds: float = 3.0) -> dict:
-    """Raw steps/s of the floating Panda hand holding pybullet_data's mug, one core.
+def measure_bound(embodiment: str, seconds: float = 3.0) -> dict:
+    """Raw steps/s of the floating hand holding pybullet_data's mug, one core.
 
     The scene is measured in the state a passing grasp leaves it in (mug
     lifted in the closed hand), so contact solving is part of every step.
@@ -43,15 +45,13 @@ def measure_bound(seconds: float = 3.0) -> dict:
     from aa_core.antipodal_grasps import generate_grasp_candidates
     from aa_core.asset_loading import load_asset
     from aa_core.embodiment import load_embodiment
-    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial, RobustnessProtocol
+    from aa_core.floating_gripper import FloatingGripperSim, GraspTrial
     from aa_core.grasp_template import optimize_grasps
     from aa_core.gripper_collision import GripperCollisionChecker, load_gripper_model
     from aa_core.schema import STAGE_IK_FEASIBLE
 
-    emb = load_embodiment("franka_panda")
+    emb = load_embodiment(embodiment)
     v = emb.validation
-    # What a passing candidate runs: the lift protocol, then every robustness re-test.
-    steps = v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps + RobustnessProtocol().max_steps
     mug = load_asset(str(pathlib.Path(pybullet_data.getDataPath()) / "objects/mug.urdf"))
     model = load_gripper_model(emb)
     checker = GripperCollisionChecker(model, mug.collision_parts, v.finger_open)
@@ -67,7 +67,7 @@ def measure_bound(seconds: float = 3.0) -> dict:
             raise RuntimeError("no mug grasp passed: cannot measure the held scene")
         rates = [sim.steps_per_second(seconds / 3) for _ in range(3)]
     rate = statistics.median(rates)
-    return {"steps_per_second": rate, "protocol_steps": steps, "bound_per_core": rate / steps}
+    return {"steps_per_second": rate}
 
 
 def cmd_bench(args) -> int:
@@ -76,7 +76,7 @@ def cmd_bench(args) -> int:
     from .main import BatchRunner, GraphSession
 
     assets = suite(args.random, not args.no_everyday)
-    bound = measure_bound()
+    bound = measure_bound(args.embodiment or "franka_panda")
     sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
                      f"{args.validators} validators\n")
     with GraphSession(args) as session:
@@ -86,8 +86,12 @@ def cmd_bench(args) -> int:
     pairs = [p for r in reports for p in r.pop("_pairs")]
     rows = skill_rows(pairs, wall_seconds=wall)
     simulated = sum(p.ik_feasible for p in pairs)
+    steps = sum(p.physics_steps for p in pairs)
     ours = simulated / wall
-    bound_total = bound["bound_per_core"] * args.validators
+    steps_per_candidate = steps / simulated if simulated else float("nan")
+    bound["steps_per_candidate"] = steps_per_candidate
+    bound_total = bound["steps_per_second"] * args.validators / steps_per_candidate
+    bound["candidates_per_second"] = bound_total
     failures = [(r["asset"], r["message"]) for r in reports if not r["success"]]
     lines = [
         f"suite: {len(assets)} assets ({args.random} random_urdfs"
@@ -109,9 +113,8 @@ def cmd_bench(args) -> int:
     lines += [
         "",
         f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s (hand holding the mug, one core, "
-        f"median of 3) / {bound['protocol_steps']} steps per passing candidate (lift + robustness) = "
-        f"{bound['bound_per_core']:.1f} candidates/s per core, {bound_total:.1f}/s for "
-        f"{args.validators} validators",
+        f"median of 3) x {args.validators} validators / {steps_per_candidate:.0f} steps per simulated "
+        f"candidate (measured in this run) = {bound_total:.1f} candidates/s",
         f"ours: {simulated} candidates simulated in {wall:.0f} s = {ours:.1f}/s "
         f"= {100 * ours / bound_total:.0f}% of the bound",
         f"failed assets: {len(failures)}",

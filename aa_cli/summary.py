@@ -14,9 +14,11 @@ def pair_figures(asset: str, skills: List[str], success: bool, banks) -> List[Pa
         sums = {k: sum(getattr(b.funnel, k) for b in mine) for k in FUNNEL}
         metrics = {m.name: m.value for b in mine for m in b.metrics}
         clusters = metrics.get("asset_clusters")
+        steps = sum(m.value for b in mine for m in b.metrics if m.name == "physics_steps")
         out.append(PairFigures(asset=asset, skill=skill, succeeded=success, **sums,
                                wall_time=max((b.wall_time for b in mine), default=0.0),
-                               clusters=int(clusters) if clusters is not None else None))
+                               clusters=int(clusters) if clusters is not None else None,
+                               physics_steps=steps))
     return out
 
 

@@ -85,7 +85,9 @@ def build_banks(candidates: Sequence[Candidate], anchor_ids: Sequence[str], asse
             funnel=funnel(group, kept), timing=timing, wall_time=wall_time,
             candidates=tuple(kept), notes=notes,
             metrics=(("simulated", float(simulated)),
-                     ("pass_rate", passed / simulated if simulated else 0.0))))
+                     ("pass_rate", passed / simulated if simulated else 0.0),
+                     ("physics_steps", float(sum(c.validation.metric("steps", 0.0)
+                                                 for c in group if c.validation.simulated))))))
     return banks
 
 

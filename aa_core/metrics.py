@@ -11,7 +11,8 @@ Definitions (per skill, over the (asset, skill) pairs attempted):
 - Accept#/Ready: retained candidates per ready pair;
 - Ann./min: retained candidates per minute of wall clock, from grounding and
   generation through serialization; for a batch, over the batch's wall clock;
-- clusters: distinct grasps per ready pair at 2 cm / 10 deg (median over pairs).
+- clusters: distinct grasps per ready pair at 2 cm / 10 deg (median over pairs);
+- physics_steps: ``stepSimulation`` calls the pair's simulated candidates took.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ class PairFigures:
     retained: int = 0
     wall_time: float = 0.0
     clusters: Optional[int] = None
+    physics_steps: float = 0.0
 
 
 @dataclass(frozen=True)

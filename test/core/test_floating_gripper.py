@@ -233,7 +233,8 @@ def test_centred_cube_grasp_is_robust(sim, cube, emb):
     assert res.gravity_tests_passed == res.gravity_tests_tried == r.gravity_directions == 8
     assert res.disturbance_passed and res.robustness_failure == ""
     assert res.max_gravity_slip < 0.005 and res.max_disturbance_slip < 0.005
-    assert res.robustness_steps == r.max_steps
+    # the cube sits still in the hand, so every constant-load hold ended early
+    assert res.robustness_steps < r.max_steps
     # robustness steps are counted apart: the lift's count is unchanged
     v = emb.validation
     assert res.steps == v.approach_steps + v.close_steps + v.hold_steps + v.lift_steps
@@ -322,3 +323,42 @@ def test_bad_robustness_protocol_is_a_config_error():
                 dict(gravity_directions=2.5), dict(non_contact_iterations=0)):
         with pytest.raises(ConfigError):
             RobustnessProtocol(**bad)
+
+
+def test_settled_holds_end_early_with_the_same_verdicts(emb, cube, mug):
+    """Ending a still hold early changes neither verdict nor margins, only the step count."""
+    quat = _quat_from_axes((0, 1, 0), (1, 0, 0), (0, 0, -1))
+    cases = [(cube, _centred_top_down()), (_heavy(cube, 10.0), dataclasses.replace(_centred_top_down(), seed=7))]
+    cases += [(mug, GraspTrial(position=(0.0, 0.065, 0.075 + TCP), quat=quat, width=0.012, seed=k))
+              for k in range(3)]
+    full_protocol = dataclasses.replace(emb.robustness, settle_tol=0.0)
+    with FloatingGripperSim(emb) as settled, FloatingGripperSim(emb, robustness_protocol=full_protocol) as full:
+        for asset, trial in cases:
+            settled.set_object(asset)
+            full.set_object(asset)
+            a, b = settled.run(trial), full.run(trial)
+            assert (a.passed, a.robust, a.robustness_failure) == (b.passed, b.robust, b.robustness_failure)
+            assert a.gravity_tests_passed == b.gravity_tests_passed
+            assert a.max_gravity_slip <= b.max_gravity_slip + 1e-3
+            assert a.robustness_steps <= b.robustness_steps
+            if b.robust:
+                assert b.robustness_steps == full_protocol.max_steps
+                assert a.robustness_steps < b.robustness_steps
+
+
+def test_robustness_comes_from_the_embodiment_file(emb, tmp_path):
+    import shutil
+
+    from aa_core.embodiment import CONFIG_DIR
+
+    assert FloatingGripperSim(emb).robustness_protocol == emb.robustness
+    assert emb.robustness.gravity_directions == 8 and emb.robustness.gravity_scale == 1.5
+    shutil.copytree(CONFIG_DIR / "embodiments", tmp_path / "embodiments")
+    path = tmp_path / "embodiments" / "franka_panda.yaml"
+    text = path.read_text()
+    path.write_text(text.replace("gravity_steps: 60", "gravity_steps: 0"))
+    with pytest.raises(ConfigError, match="franka_panda.yaml.*gravity_steps"):
+        load_embodiment("franka_panda", tmp_path)
+    path.write_text(text.replace("      settle_tol: 0.0001", ""))
+    with pytest.raises(ConfigError, match="missing \\['settle_tol'\\]"):
+        load_embodiment("franka_panda", tmp_path)

@@ -1,5 +1,6 @@
 """End to end over DDS: a plain rclpy client calls /aa/annotate_asset on `aa up`."""
 import random
+import time
 
 import numpy as np
 import pytest
@@ -97,8 +98,9 @@ def test_bag_holds_the_same_banks_for_an_independent_reader(mug_response):
             assert (c_bag.params.ee_poses[0].position.x, c_bag.params.ee_poses[0].position.z) == (p.x, p.z)
 
 
-def test_retained_grasps_lift_when_resimulated(mug_response):
-    """A fresh simulator re-runs a random sample of retained grasps read from the bag."""
+def test_retained_grasps_pass_again_when_resimulated(mug_response, record_property):
+    """A fresh simulator re-runs a random sample of retained grasps read from the bag,
+    with the full protocol: the lift, the gravity directions, the shake and the weak grip."""
     from rosbags.highlevel import AnyReader
     import pathlib
 
@@ -115,22 +117,58 @@ def test_retained_grasps_lift_when_resimulated(mug_response):
                 p, q = c.params.ee_poses[0].position, c.params.ee_poses[0].orientation
                 poses.append(((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), c.params.widths[0],
                               c.candidate_id))
-    sample = random.Random(1).sample(poses, min(40, len(poses)))
+    sample = random.Random(1).sample(poses, min(30, len(poses)))
     sim = FloatingGripperSim(load_embodiment("franka_panda"))
     try:
         sim.set_object(load_asset(str(MUG_URDF)))
-        lifts = [sim.run(GraspTrial(position=p, quat=q, width=w), robustness=False)
-                 for p, q, w, _ in sample]
-        # The validator's robustness seeds in a fresh single-trial world: the
-        # gravity and disturbance verdicts mostly reproduce (85-90% measured on
-        # the mug; issue 3 asks for 95%, which the batched world does not reach yet).
-        robust = [sim.run(GraspTrial(position=p, quat=q, width=w, seed=trial_seed(cid)))
-                  for p, q, w, cid in sample[:20]]
+        # the validator's gravity directions and shake axes, then new ones
+        same = [sim.run(GraspTrial(position=p, quat=q, width=w, seed=trial_seed(cid)))
+                for p, q, w, cid in sample]
+        fresh = [sim.run(GraspTrial(position=p, quat=q, width=w, seed=trial_seed(cid) + 1))
+                 for p, q, w, cid in sample[:15]]
     finally:
         sim.close()
-    assert np.mean([r.passed for r in lifts]) >= 0.9, [r.failure_reason for r in lifts]
-    assert np.mean([r.passed and r.robust for r in robust]) >= 0.8, \
-        [(r.failure_reason, r.robustness_failure) for r in robust]
+    same_rate = np.mean([r.passed and r.robust for r in same])
+    fresh_rate = np.mean([r.passed and r.robust for r in fresh])
+    record_property("resim_same_seed", same_rate)
+    record_property("resim_fresh_seed", fresh_rate)
+    assert all(r.gravity_tests_tried == 8 for r in same if r.robust)
+    assert same_rate >= 0.95, [(r.failure_reason, r.robustness_failure) for r in same]
+    assert fresh_rate >= 0.8, [(r.failure_reason, r.robustness_failure) for r in fresh]
+
+
+def test_cancelling_annotate_stops_the_work(ros):
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionClient
+
+    from aa_interfaces.action import Annotate
+    from aa_testing import DATA
+
+    client = ActionClient(ros, Annotate, "/aa/annotate")
+    try:
+        assert client.wait_for_server(timeout_sec=60)
+        stages = []
+        goal = Annotate.Goal(asset_uri=str(DATA / "random_urdfs" / "000" / "000.urdf"),
+                             skills=["grasp"], candidate_budget=20000)
+        handle = wait_future(client.send_goal_async(goal, feedback_callback=lambda f: stages.append(
+            (f.feedback.stage, f.feedback.fraction))), timeout=60)
+        assert handle.accepted
+        deadline = time.monotonic() + 300
+        while not any(s == "validate" for s, _ in stages):
+            assert time.monotonic() < deadline, stages
+            time.sleep(0.1)
+        t_cancel = time.monotonic()
+        wait_future(handle.cancel_goal_async(), timeout=30)
+        result = wait_future(handle.get_result_async(), timeout=120)
+        stopped_after = time.monotonic() - t_cancel
+    finally:
+        client.destroy()
+    assert result.status == GoalStatus.STATUS_CANCELED
+    assert not result.result.success and result.result.message == "cancelled"
+    assert not result.result.banks and not result.result.bag_path
+    # a 20000-candidate budget takes many minutes; the validators only finish their batch
+    assert stopped_after < 60, stopped_after
+    assert max(f for _, f in stages) < 0.7
 
 
 def test_bad_requests_fail_cleanly_and_the_graph_keeps_serving(ros, tmp_path):
