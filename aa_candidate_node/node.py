@@ -26,15 +26,18 @@ from aa_core.augmentation import augment
 from aa_core.banks import build_banks, cluster_banks, total_funnel
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import AnnotateError, ConfigError
+from aa_core.grounding import anchor_labels
+from aa_core.previews import preview_dir, write_previews
 from aa_core.schema import SKILLS, STAGE_IK_FEASIBLE
 from aa_core.symmetry import detect_rotational_symmetry
 from aa_interfaces.action import Annotate
-from aa_interfaces.msg import CandidateBank, FunnelCounts, StageTiming
+from aa_interfaces.msg import AssetAnnotation, CandidateBank, FunnelCounts, StageTiming
 from aa_interfaces.srv import AnnotateAsset, GroundAsset, OptimizeCandidates
 from aa_ros import qos
 from aa_ros.bag import BagWriter
 from aa_ros.conversions import (anchor_from_msg, asset_from_msg, bank_msg, candidates_from_msg,
-                                candidates_msg)
+                                candidates_msg, cloud_from_msg, keypoint_from_msg, part_from_msg,
+                                region_from_msg)
 from aa_ros.spin import run_node
 
 from .markers import bank_markers
@@ -78,6 +81,8 @@ class CandidateNode(Node):
                                    call_timeout=self.cfg.service_timeout)
         self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, qos.MARKER_TOPIC, qos.MARKER_QOS)
+        self._annotation_pub = self.create_publisher(AssetAnnotation, qos.ANNOTATION_TOPIC,
+                                                     qos.ANNOTATION_QOS)
         self.create_service(AnnotateAsset, qos.ANNOTATE_SERVICE, self._on_service,
                             callback_group=self._group)
         self._action = ActionServer(self, Annotate, qos.ANNOTATE_ACTION, self._on_goal,
@@ -112,6 +117,7 @@ class CandidateNode(Node):
         result = self._run(request, feedback=lambda **_: None, cancelled=lambda: False)
         response.success, response.message = result.success, result.message
         response.banks, response.bag_path = result.banks, result.bag_path
+        response.annotation = result.annotation
         return response
 
     def _on_goal(self, goal_handle):
@@ -141,9 +147,10 @@ class CandidateNode(Node):
             result.success, result.message = False, "busy: every annotation slot stayed taken"
             return result
         try:
-            banks, bag_path, summary = self._annotate(request, skills, emb, budget, feedback, cancelled)
+            banks, annotation, bag_path, summary = self._annotate(request, skills, emb, budget, feedback,
+                                                                  cancelled)
             result.success, result.message = True, summary
-            result.banks, result.bag_path = banks, bag_path
+            result.banks, result.annotation, result.bag_path = banks, annotation, bag_path
         except Cancelled:
             result.success, result.message = False, "cancelled"
         except (AnnotateError, StageError, PoolError) as exc:
@@ -198,6 +205,9 @@ class CandidateNode(Node):
                               "ground")
         asset = asset_from_msg(grounded.asset)
         anchors = [anchor_from_msg(a) for a in grounded.anchors]
+        annotation = grounded.annotation
+        cloud_points, _, cloud_parts = cloud_from_msg(annotation.cloud)
+        parts = [part_from_msg(p) for p in annotation.parts]
         ground_time = time.monotonic() - t
         notes = ("floating end effector: IK/trajectory feasibility equals geometry feasibility",
                  *asset.warnings)
@@ -205,7 +215,8 @@ class CandidateNode(Node):
         for k, skill in enumerate(skills):
             span = (0.02 + 0.93 * k / len(skills), 0.02 + 0.93 * (k + 1) / len(skills))
             skill_banks, skill_rejected, timing = self._run_skill(
-                skill, grounded, asset, anchors, emb, budget, seed, span, feedback, cancelled, notes)
+                skill, grounded, asset, anchor_labels(anchors, parts, cloud_points, cloud_parts, skill),
+                emb, budget, seed, span, feedback, cancelled, notes)
             banks += skill_banks
             rejected += skill_rejected
             timings.append((skill, (("ground", ground_time),) + timing))
@@ -222,23 +233,28 @@ class CandidateNode(Node):
         bag_path = self._bag_path(asset.name, asset.asset_id, seed)
         retained = [c for b in banks for c in b.candidates]
         markers = bank_markers(asset, retained, rejected, emb.gripper.approach_axis, stamp)
+        annotation.header.stamp = stamp
         with BagWriter(bag_path) as bag:
+            # the annotations first: a bag cut short by a crash still says what the asset is
+            self._annotation_pub.publish(annotation)
+            bag.write(qos.ANNOTATION_TOPIC, annotation)
             for m in bank_msgs:
                 self._bank_pub.publish(m)
                 bag.write(qos.BANK_TOPIC, m)
             bag.write(qos.MARKER_TOPIC, markers)
         self._marker_pub.publish(markers)
+        self._previews(bag_path, asset, annotation, retained, emb)
         f = total_funnel(banks)
         summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
                    f"{f.physics_validated} physics-validated, {f.retained} retained "
                    f"in {len(banks)} banks ({wall:.1f} s)")
         self.get_logger().info(summary)
         feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
-        return bank_msgs, str(bag_path), summary
+        return bank_msgs, annotation, str(bag_path), summary
 
-    def _run_skill(self, skill, grounded, asset, anchors, emb, budget, seed, span, feedback,
+    def _run_skill(self, skill, grounded, asset, labels, emb, budget, seed, span, feedback,
                    cancelled, notes):
-        """Generate, optimize, validate, augment and rank one skill.
+        """Generate, optimize, validate, augment and rank one skill on the anchors ``labels`` describe.
 
         Returns (banks, rejected candidates, timing).
         """
@@ -257,7 +273,10 @@ class CandidateNode(Node):
 
         t = time.monotonic()
         stage("generate", 0.0)
-        candidates = GENERATORS[skill](asset, emb, budget, seed, [a.anchor_id for a in anchors],
+        if labels is None:
+            self.get_logger().info(f"{asset.name}: no part takes {skill}")
+            return [], [], ()
+        candidates = GENERATORS[skill](asset, emb, budget, seed, labels,
                                        logger=self._core_log)
         t = lap("generate", t)
         counts.generated = len(candidates)
@@ -284,7 +303,7 @@ class CandidateNode(Node):
             t = lap("augment", t)
 
         stage("rank", 0.95)
-        banks = build_banks(everything, [a.anchor_id for a in anchors], asset.asset_id, asset.uri,
+        banks = build_banks(everything, list(labels.anchor_ids), asset.asset_id, asset.uri,
                             asset.frame_id, skill, emb, seed, (), 0.0, notes)
         banks = cluster_banks(banks, emb, augmented)
         lap("rank", t)
@@ -312,6 +331,18 @@ class CandidateNode(Node):
         out = self._pool.validate(asset_msg, emb.name, candidates_msg(feasible),
                                   self.cfg.validator_batch, progress, cancelled)
         return candidates_from_msg(out)
+
+    def _previews(self, bag_path, asset, annotation, retained, emb):
+        """PNG pictures next to the bag; a drawing failure is logged, the annotation stands."""
+        try:
+            points, _, labels = cloud_from_msg(annotation.cloud)
+            written = write_previews(
+                preview_dir(bag_path), asset, points, labels, [part_from_msg(p) for p in annotation.parts],
+                [keypoint_from_msg(k) for k in annotation.keypoints],
+                [region_from_msg(r) for r in annotation.regions], retained, emb)
+            self.get_logger().info(f"previews: {', '.join(p.name for p in written)}")
+        except Exception:  # pictures are for people; never lose a bank over one
+            self.get_logger().warning(f"previews of {asset.name} failed: {traceback.format_exc()}")
 
     def _symmetry(self, asset):
         """Rotational symmetry of the asset (cached by asset id; None when there is none)."""

@@ -13,6 +13,7 @@ from typing import List, Sequence
 
 import numpy as np
 
+from .anchoring import AnchorsLike, as_anchor_labels, share_budget
 from .convex_solid import ConvexSolid
 from .embodiment import Embodiment
 from .schema import (Asset, Candidate, Diversity, Params, Pose, STAGE_GENERATED, Target)
@@ -218,13 +219,15 @@ def hand_poses(pairs: ContactPairs, emb: Embodiment, rolls: int, depths: Sequenc
 
 
 def generate_grasp_candidates(asset: Asset, emb: Embodiment, budget: int, seed: int,
-                              piece_anchor_ids: Sequence[str],
-                              logger: logging.Logger = _LOG) -> List[Candidate]:
+                              anchors: AnchorsLike, logger: logging.Logger = _LOG) -> List[Candidate]:
     """Parallel-jaw candidates for ``asset``, at most ``budget``, deterministic in ``seed``.
 
-    ``piece_anchor_ids[j]`` is the anchor a contact on collision piece ``j``
-    belongs to.
+    ``anchors`` says which anchor (and affordance) a contact belongs to: an
+    :class:`~aa_core.anchoring.AnchorLabels`, or one anchor id per collision
+    piece. A candidate takes the anchor of its first contact; the budget is
+    shared out evenly across anchors (:func:`~aa_core.anchoring.share_budget`).
     """
+    labels = as_anchor_labels(anchors)
     rng = np.random.default_rng(seed)
     solid = ConvexSolid(asset.collision_parts)
     pairs = find_contact_pairs(solid, emb, rng)
@@ -236,10 +239,11 @@ def generate_grasp_candidates(asset: Asset, emb: Embodiment, budget: int, seed: 
         return []
     depths = (0.0, 0.5 * emb.gripper.finger_length)
     pair_idx, rot, pos, depth = hand_poses(pairs, emb, gen.rolls, depths, rng)
-    order = rng.permutation(len(pair_idx))[:budget]
+    pair_anchor = labels.of(pairs.p, pairs.piece)
+    order = share_budget(pair_anchor[pair_idx], budget, rng)
     a_ee = np.asarray(emb.gripper.approach_axis)
     out = []
-    for k, i in enumerate(sorted(order)):
+    for k, i in enumerate(order):
         j = pair_idx[i]
         approach = rot[i] @ a_ee
         quat = matrix_to_quat(rot[i])
@@ -248,8 +252,8 @@ def generate_grasp_candidates(asset: Asset, emb: Embodiment, budget: int, seed: 
             candidate_id=f"{asset.asset_id[:8]}-grasp-{k:05d}",
             skill="grasp",
             object_id=asset.asset_id,
-            anchor_id=piece_anchor_ids[int(pairs.piece[j])],
-            affordance="grasp",
+            anchor_id=labels.anchor_ids[pair_anchor[j]],
+            affordance=labels.affordances[pair_anchor[j]],
             target=Target(kind="contact_pair", points=(_t(p), _t(q)),
                           normals=(_t(pairs.n_p[j]), _t(pairs.n_q[j])),
                           frame=Pose(_t(0.5 * (p + q)), _t(quat))),

@@ -86,9 +86,10 @@ def _read_mesh(path: pathlib.Path) -> trimesh.Trimesh:
     if not np.all(np.isfinite(mesh.vertices)):
         bad = int(np.count_nonzero(~np.isfinite(mesh.vertices).all(axis=1)))
         raise AssetError(f"mesh {path} has {bad} vertices with NaN or infinite coordinates")
-    # Formats like STL store each triangle's corners separately: merge them so
+    # Formats like STL store each triangle's corners separately, and OBJ
+    # repeats a corner per texture coordinate: merge by position alone so
     # connected bodies are found.
-    mesh.merge_vertices()
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
     return mesh
 
 
@@ -103,6 +104,10 @@ def _convex_pieces(mesh: trimesh.Trimesh, where: str, warnings: List[str]) -> Li
     approximated = 0
     for body in bodies:
         if len(body.faces) < 4:
+            continue
+        centred = body.vertices - body.vertices.mean(axis=0)
+        if np.linalg.svd(centred, compute_uv=False)[-1] <= 1e-9 * max(1.0, np.abs(centred).max()):
+            warnings.append(f"{where}: skipped a flat piece")  # a lid or label modelled as a sheet
             continue
         try:
             hull = body.convex_hull

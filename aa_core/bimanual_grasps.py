@@ -54,6 +54,7 @@ import coal
 import numpy as np
 
 from .antipodal_grasps import ContactPairs, find_contact_pairs, hand_poses
+from .anchoring import AnchorsLike, as_anchor_labels
 from .convex_solid import ConvexSolid
 from .embodiment import Embodiment
 from .grasp_template import APPROACH_CHECKS, grasp_waypoints, optimize_grasps
@@ -281,7 +282,7 @@ def _screen_hand_poses(asset: Asset, emb: Embodiment, sites: BimanualSites, site
 
 
 def generate_bimanual_candidates(asset: Asset, emb: Embodiment, budget: int, seed: int,
-                                 piece_anchor_ids: Sequence[str],
+                                 anchors: AnchorsLike,
                                  logger: Optional[logging.Logger] = None,
                                  model: Optional[GripperModel] = None) -> List[Candidate]:
     """Two-hand pinch candidates for ``asset``, at most ``budget``, deterministic in ``seed``.
@@ -294,10 +295,11 @@ def generate_bimanual_candidates(asset: Asset, emb: Embodiment, budget: int, see
     budget : int
         Maximum number of candidates.
     seed : int
-    piece_anchor_ids : sequence of str
-        ``piece_anchor_ids[j]`` is the anchor a contact on collision piece ``j``
-        belongs to. A candidate takes the anchor of its left site (the right
-        site's piece is in ``params.values["piece_right"]``).
+    anchors : AnchorLabels or sequence of str
+        Which anchor (and affordance) a contact belongs to
+        (:class:`~aa_core.anchoring.AnchorLabels`, or one anchor id per
+        collision piece). A candidate takes the anchor of its left site (the
+        right site's piece is in ``params.values["piece_right"]``).
     logger : logging.Logger, optional
     model : GripperModel, optional
         Collision model of one hand, loaded from ``emb`` when not given.
@@ -379,6 +381,8 @@ def generate_bimanual_candidates(asset: Asset, emb: Embodiment, budget: int, see
     score = 0.25 * (sites.pairs.score[s_l] + sites.pairs.score[s_r]) + 0.25 * q_bi + 0.25 * q_op
     z_axis = np.array([0.0, 0.0, 1.0])
     pr = sites.pairs
+    labels = as_anchor_labels(anchors)
+    left_anchor = labels.of(pr.p[s_l], pr.piece[s_l])
     out = []
     for i in range(len(draw)):
         l, r, hl, hr = s_l[i], s_r[i], h_l[i], h_r[i]
@@ -388,8 +392,8 @@ def generate_bimanual_candidates(asset: Asset, emb: Embodiment, budget: int, see
             candidate_id=f"{asset.asset_id[:8]}-bigrasp-{i:05d}",
             skill=SKILL,
             object_id=asset.asset_id,
-            anchor_id=piece_anchor_ids[int(pr.piece[l])],
-            affordance="grasp",
+            anchor_id=labels.anchor_ids[left_anchor[i]],
+            affordance=labels.affordances[left_anchor[i]],
             target=Target(kind=TARGET_KIND,
                           points=(_t(pr.p[l]), _t(pr.q[l]), _t(pr.p[r]), _t(pr.q[r])),
                           normals=(_t(pr.n_p[l]), _t(pr.n_q[l]), _t(pr.n_p[r]), _t(pr.n_q[r])),

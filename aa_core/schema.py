@@ -77,6 +77,76 @@ class Anchor:
 
 
 @dataclass(frozen=True)
+class Part:
+    """A part segment of the asset's fused point cloud (see ``aa_core.parts``).
+
+    ``part_id`` is the segment id a VLM answer must name; ``label`` its
+    geometric name ("body", "handle", "appendage_1", "piece_3" ...).
+    """
+
+    part_id: int
+    label: str
+    center: Tuple[float, float, float]
+    axis: Tuple[float, float, float]           # principal direction of the segment's points
+    extent: Tuple[float, float, float]         # size (m) along its three principal directions
+    point_count: int
+    face_indices: Tuple[int, ...] = ()         # faces of Asset.surface in this part
+    area: float = 0.0                          # m^2 of those faces
+
+
+@dataclass(frozen=True)
+class Keypoint:
+    keypoint_id: str
+    name: str                                  # "handle_center", "top_center", "bottom_center" ...
+    position: Tuple[float, float, float]
+    normal: Tuple[float, float, float]
+    part_id: int
+
+
+@dataclass(frozen=True)
+class AffordanceRegion:
+    region_id: str
+    affordance: str                            # one of aa_core.affordances.AFFORDANCES
+    part_id: int
+    skills: Tuple[str, ...]
+    center: Tuple[float, float, float]
+    normal: Tuple[float, float, float]         # outward direction an action comes from; zero if none
+    face_indices: Tuple[int, ...] = ()
+    area: float = 0.0
+    score: float = 1.0
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    kind: str                                  # "rotational" or "reflective"
+    point: Tuple[float, float, float]          # on the axis / plane
+    axis: Tuple[float, float, float]           # rotation axis / plane normal
+    order: int = 0                             # rotational: n, 0 for continuous; reflective: 0
+    residual: float = 0.0                      # fraction of the bounding-box diagonal
+    part_id: int = -1                          # -1: the whole asset
+
+
+@dataclass(frozen=True)
+class LanguageAnnotation:
+    """What a VLM backend (or the offline default) says about an asset.
+
+    Every attribute a backend cannot determine is the string "unknown" (and
+    listed in ``uncertain_attributes``), never a guess.
+    """
+
+    phrase: str
+    sentence: str
+    paragraph: str
+    major_parts: Tuple[str, ...]
+    part_descriptions: Tuple[Tuple[int, str], ...]   # (part_id, description)
+    attributes: Tuple[Tuple[str, str], ...]          # (name, value): category, material, color ...
+    uncertain_attributes: Tuple[str, ...]
+    backend: str                                     # "offline" or "openai:<model>"
+    rejected: int = 0                                # VLM answers refused for this asset
+    rejection_reasons: Tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Target:
     kind: str = ""
     points: Tuple[Tuple[float, float, float], ...] = ()

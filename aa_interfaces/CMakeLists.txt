@@ -8,6 +8,7 @@ find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(shape_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
+find_package(sensor_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Asset.msg"
@@ -23,12 +24,18 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FunnelCounts.msg"
   "msg/StageTiming.msg"
   "msg/CandidateBank.msg"
+  "msg/Part.msg"
+  "msg/Keypoint.msg"
+  "msg/AffordanceRegion.msg"
+  "msg/Symmetry.msg"
+  "msg/LanguageAnnotation.msg"
+  "msg/AssetAnnotation.msg"
   "srv/AnnotateAsset.srv"
   "srv/GroundAsset.srv"
   "srv/OptimizeCandidates.srv"
   "srv/ValidateCandidates.srv"
   "action/Annotate.action"
-  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs shape_msgs action_msgs
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs shape_msgs sensor_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -205,3 +205,110 @@ def bank_from_msg(m: M.CandidateBank) -> S.Bank:
                   timing=tuple((t.stage, t.seconds) for t in m.timing), wall_time=m.wall_time,
                   candidates=tuple(candidates_from_msg(m.candidates)), notes=tuple(m.notes),
                   metrics=metrics_from_msg(m.metrics))
+
+
+# ---------------------------------------------------------------- language and visual annotations
+
+# x y z, normal_x/y/z as float32, part as int32: 28 bytes per point
+_CLOUD_FIELDS = (("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("normal_x", 12, 7), ("normal_y", 16, 7),
+                 ("normal_z", 20, 7), ("part", 24, 5))
+_CLOUD_DTYPE = np.dtype({"names": [f[0] for f in _CLOUD_FIELDS],
+                         "formats": ["<f4"] * 6 + ["<i4"], "offsets": [f[1] for f in _CLOUD_FIELDS],
+                         "itemsize": 28})
+
+
+def cloud_msg(points, normals, parts, frame_id: str, stamp=None):
+    """sensor_msgs/PointCloud2 of an (n, 3) cloud with normals and an int32 ``part`` label per point."""
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    data = np.zeros(len(pts), dtype=_CLOUD_DTYPE)
+    for k, name in enumerate(("x", "y", "z")):
+        data[name] = pts[:, k]
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    for k, name in enumerate(("normal_x", "normal_y", "normal_z")):
+        data[name] = nrm[:, k]
+    data["part"] = np.asarray(parts, dtype=np.int64).reshape(-1)
+    m = PointCloud2(height=1, width=len(pts), is_bigendian=False, point_step=28,
+                    row_step=28 * len(pts), is_dense=True)
+    m.header.frame_id = frame_id
+    if stamp is not None:
+        m.header.stamp = stamp
+    m.fields = [PointField(name=n, offset=o, datatype=t, count=1) for n, o, t in _CLOUD_FIELDS]
+    m.data = data.tobytes()
+    return m
+
+
+def cloud_from_msg(m):
+    """(points (n, 3), normals (n, 3), parts (n,)) of a cloud written by :func:`cloud_msg`."""
+    names = [f.name for f in m.fields]
+    if names != [f[0] for f in _CLOUD_FIELDS] or m.point_step != 28:
+        raise ValueError(f"not an annotation cloud: fields {names}, point step {m.point_step}")
+    data = np.frombuffer(bytes(m.data), dtype=_CLOUD_DTYPE, count=m.width * m.height)
+    points = np.column_stack([data["x"], data["y"], data["z"]]).astype(np.float64)
+    normals = np.column_stack([data["normal_x"], data["normal_y"], data["normal_z"]]).astype(np.float64)
+    return points, normals, data["part"].astype(np.int64)
+
+
+def part_msg(p: S.Part) -> M.Part:
+    return M.Part(part_id=int(p.part_id), label=p.label, center=point_msg(p.center), axis=vector_msg(p.axis),
+                  extent=vector_msg(p.extent), point_count=int(p.point_count),
+                  face_indices=array.array("I", p.face_indices), area=float(p.area))
+
+
+def part_from_msg(m: M.Part) -> S.Part:
+    return S.Part(part_id=m.part_id, label=m.label, center=xyz(m.center), axis=xyz(m.axis),
+                  extent=xyz(m.extent), point_count=m.point_count, face_indices=tuple(m.face_indices),
+                  area=m.area)
+
+
+def keypoint_msg(k: S.Keypoint) -> M.Keypoint:
+    return M.Keypoint(keypoint_id=k.keypoint_id, name=k.name, position=point_msg(k.position),
+                      normal=vector_msg(k.normal), part_id=int(k.part_id))
+
+
+def keypoint_from_msg(m: M.Keypoint) -> S.Keypoint:
+    return S.Keypoint(keypoint_id=m.keypoint_id, name=m.name, position=xyz(m.position),
+                      normal=xyz(m.normal), part_id=m.part_id)
+
+
+def region_msg(r: S.AffordanceRegion) -> M.AffordanceRegion:
+    return M.AffordanceRegion(region_id=r.region_id, affordance=r.affordance, part_id=int(r.part_id),
+                              skills=list(r.skills), center=point_msg(r.center), normal=vector_msg(r.normal),
+                              face_indices=array.array("I", r.face_indices), area=float(r.area),
+                              score=float(r.score))
+
+
+def region_from_msg(m: M.AffordanceRegion) -> S.AffordanceRegion:
+    return S.AffordanceRegion(region_id=m.region_id, affordance=m.affordance, part_id=m.part_id,
+                              skills=tuple(m.skills), center=xyz(m.center), normal=xyz(m.normal),
+                              face_indices=tuple(m.face_indices), area=m.area, score=m.score)
+
+
+def symmetry_msg(s: S.Symmetry) -> M.Symmetry:
+    return M.Symmetry(kind=s.kind, point=point_msg(s.point), axis=vector_msg(s.axis), order=int(s.order),
+                      residual=float(s.residual), part_id=int(s.part_id))
+
+
+def symmetry_from_msg(m: M.Symmetry) -> S.Symmetry:
+    return S.Symmetry(kind=m.kind, point=xyz(m.point), axis=xyz(m.axis), order=m.order,
+                      residual=m.residual, part_id=m.part_id)
+
+
+def language_msg(a: S.LanguageAnnotation) -> M.LanguageAnnotation:
+    return M.LanguageAnnotation(
+        phrase=a.phrase, sentence=a.sentence, paragraph=a.paragraph, major_parts=list(a.major_parts),
+        described_part_ids=array.array("i", [int(i) for i, _ in a.part_descriptions]),
+        part_descriptions=[d for _, d in a.part_descriptions],
+        attribute_names=[n for n, _ in a.attributes], attribute_values=[v for _, v in a.attributes],
+        uncertain_attributes=list(a.uncertain_attributes), backend=a.backend, rejected=int(a.rejected),
+        rejection_reasons=list(a.rejection_reasons))
+
+
+def language_from_msg(m: M.LanguageAnnotation) -> S.LanguageAnnotation:
+    return S.LanguageAnnotation(
+        phrase=m.phrase, sentence=m.sentence, paragraph=m.paragraph, major_parts=tuple(m.major_parts),
+        part_descriptions=tuple(zip(m.described_part_ids, m.part_descriptions)),
+        attributes=tuple(zip(m.attribute_names, m.attribute_values)),
+        uncertain_attributes=tuple(m.uncertain_attributes), backend=m.backend, rejected=m.rejected,
+        rejection_reasons=tuple(m.rejection_reasons))

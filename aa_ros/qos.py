@@ -12,12 +12,17 @@ VALIDATOR_PREFIX = f"{NAMESPACE}/validators"
 VALIDATOR_SERVICE_SUFFIX = "validate_candidates"
 BANK_TOPIC = f"{NAMESPACE}/candidate_banks"
 MARKER_TOPIC = f"{NAMESPACE}/markers"
+ANNOTATION_TOPIC = f"{NAMESPACE}/annotations"
 ROLLOUT_TOPIC = f"{NAMESPACE}/rollouts"
 
 # Banks are latched data: late subscribers still get the recent banks.
 BANK_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Language and visual annotations (one per asset, with the fused cloud): latched, fewer kept.
+ANNOTATION_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MARKER_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)

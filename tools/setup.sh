@@ -4,6 +4,7 @@
 #   2. .venv/ with the pinned ROS 2 Jazzy wheels and the design card's libraries.
 #   3. colcon build of aa_interfaces into .venv (no sourcing needed afterwards).
 #   4. the annotate_anything package (editable) with the `aa` entry point.
+#   5. third-party test assets that are not Python packages (tools/fetch_assets.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -65,6 +66,8 @@ if [ ! -x "$VENV/bin/aa" ] || ! "$VENV/bin/python" -c 'import aa_cli.main' 2>/de
   log "installing annotate_anything (editable)"
   "$VENV/bin/pip" install -q --no-deps --no-build-isolation -e . 2>&1 | grep -v -i deprecat || true
 fi
+# --- 5. test assets
+"$VENV/bin/python" tools/fetch_assets.py
 "$VENV/bin/python" -c 'import rclpy, aa_interfaces.msg, pybullet, coal, pinocchio, open3d, trimesh, mcap' \
   || { echo "setup: the environment is incomplete" >&2; exit 1; }
 log "ready: $VENV/bin/aa"
