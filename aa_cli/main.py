@@ -20,7 +20,8 @@ import time
 from aa_core.embodiment import CONFIG_DIR
 
 from .graph import Graph, random_domain
-from .summary import figures_json, format_asset, grasp_records, pair_figures
+from .summary import (annotation_summary, figures_json, format_annotation, format_asset, grasp_records,
+                      pair_figures)
 
 GRAPH_START_TIMEOUT = 60.0
 
@@ -208,6 +209,9 @@ class BatchRunner:
                   "bag_path": result.bag_path if result is not None else "",
                   "skills": figures_json(pairs), "_pairs": pairs,
                   "_table": format_asset(asset, pairs)}
+        if result is not None and success:
+            report["annotation"] = annotation_summary(result.annotation, result.bag_path)
+            report["_table"] += "\n" + format_annotation(report["annotation"])
         if self.args.json:
             report["grasps"] = grasp_records(banks)
             report.pop("_table")

@@ -34,6 +34,31 @@ def figures_json(pairs: List[PairFigures]) -> Dict[str, dict]:
     return out
 
 
+def annotation_summary(a, bag_path: str) -> dict:
+    """The language and visual annotation of an annotate result, for people and JSON."""
+    previews = f"{bag_path}-previews" if bag_path else ""
+    return {
+        "phrase": a.language.phrase, "sentence": a.language.sentence,
+        "major_parts": list(a.language.major_parts),
+        "uncertain_attributes": list(a.language.uncertain_attributes),
+        "language_backend": a.language.backend, "vlm_answers_rejected": int(a.language.rejected),
+        "parts": [{"part_id": p.part_id, "label": p.label, "points": p.point_count} for p in a.parts],
+        "affordances": [{"affordance": r.affordance, "part_id": r.part_id, "skills": list(r.skills)}
+                        for r in a.regions],
+        "keypoints": [k.name for k in a.keypoints],
+        "coverage": a.coverage, "voxel_iou": a.voxel_iou, "views": a.views, "previews": previews,
+    }
+
+
+def format_annotation(s: dict) -> str:
+    parts = ", ".join(p["label"] for p in s["parts"])
+    regions = ", ".join(f"{r['affordance']} ({s['parts'][r['part_id']]['label']})" if 0 <= r["part_id"] < len(
+        s["parts"]) else r["affordance"] for r in s["affordances"])
+    return (f"  {s['phrase']!r}: parts {parts}; affordances {regions}; cloud coverage {s['coverage']:.3f} "
+            f"from {s['views']} views; language {s['language_backend']}"
+            + (f"; pictures in {s['previews']}" if s["previews"] else ""))
+
+
 def grasp_records(banks) -> List[dict]:
     out = []
     for b in banks:

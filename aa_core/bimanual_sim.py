@@ -38,9 +38,9 @@ from .embodiment import Embodiment
 from .errors import ConfigError, SimulationError
 from .floating_gripper import FAILURE_REASONS as SINGLE_HAND_FAILURES
 from .hand_world import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION, GRAVITY,
-                         MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, check_pose, min_jerk)
+                         MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, min_jerk)
 from .schema import Asset, Candidate
-from .se3 import angle_between, quat_to_matrix
+from .se3 import angle_between, check_pose, quat_to_matrix
 
 _LOG = logging.getLogger(__name__)
 

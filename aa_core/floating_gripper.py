@@ -64,9 +64,9 @@ import pybullet as p
 from .embodiment import Embodiment, RobustnessProtocol
 from .errors import SimulationError
 from .hand_world import (APPROACH_MOVE_TOL, APPROACH_TURN_TOL, CHECK_EVERY, CLOSE_SPEED_FRACTION, GRAVITY,
-                         MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, check_pose, min_jerk)
+                         MIN_JERK_PEAK_ACC, PENETRATION_TOL, HandWorld, min_jerk)
 from .schema import Asset
-from .se3 import angle_between, axis_angle_quat, quat_mul, quat_to_matrix, unit
+from .se3 import angle_between, axis_angle_quat, check_pose, quat_mul, quat_to_matrix, unit
 
 _LOG = logging.getLogger(__name__)
 

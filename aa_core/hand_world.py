@@ -629,13 +629,3 @@ class HandWorld:
                 pass
             self.cid = -1
         self._rm_tmp()
-
-
-def check_pose(position, quat) -> Tuple[np.ndarray, np.ndarray]:
-    """(3,) position and (4,) unit quaternion; ConfigError if malformed."""
-    pos = np.asarray(position, dtype=float).reshape(-1)
-    q = np.asarray(quat, dtype=float).reshape(-1)
-    if pos.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))) \
-            or np.linalg.norm(q) < 1e-9:
-        raise ConfigError(f"bad hand pose: position {position}, quat {quat}")
-    return pos, q / np.linalg.norm(q)

@@ -79,12 +79,10 @@ def _cloud_by_part(view: View, points: np.ndarray, labels: np.ndarray) -> np.nda
     keep, col, row = _visible(view, points, tol)
     colours = PALETTE[np.asarray(labels)[keep] % len(PALETTE)]
     img[row[keep], col[keep]] = colours
-    # one-pixel points leave gaps at this resolution: thicken them a little
-    grown = cv2.dilate(img.min(axis=2, keepdims=False) < 255, np.ones((2, 2), np.uint8).astype(np.uint8))
-    filled = cv2.dilate(img, np.ones((2, 2), np.uint8))
-    img = np.where(grown[..., None].astype(bool) & (img.min(axis=2, keepdims=True) == 255),
-                   255 - cv2.dilate(255 - img, np.ones((2, 2), np.uint8)), img)
-    del filled
+    # one-pixel points leave gaps at this resolution: let them spread onto empty neighbours
+    blank = (img == 255).all(axis=2)
+    spread = cv2.erode(img, np.ones((3, 3), np.uint8))
+    img[blank] = spread[blank]
     return img
 
 

@@ -117,3 +117,15 @@ def unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.where(n > 1e-12, v / np.maximum(n, 1e-12), np.array([0.0, 0.0, 1.0]))
+
+
+def check_pose(position, quat) -> Tuple[np.ndarray, np.ndarray]:
+    """(3,) position and (4,) unit quaternion; ConfigError if malformed."""
+    from .errors import ConfigError
+
+    pos = np.asarray(position, dtype=float).reshape(-1)
+    q = np.asarray(quat, dtype=float).reshape(-1)
+    if pos.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))) \
+            or np.linalg.norm(q) < 1e-9:
+        raise ConfigError(f"bad hand pose: position {position}, quat {quat}")
+    return pos, q / np.linalg.norm(q)

@@ -9,3 +9,22 @@
     service_timeout: 600.0                 # s, per stage call
     output_dir: annotations                # bags go under this directory (relative: to the working dir)
     asset_roots: []                        # empty: any readable path
+    # Language backend of aa_vl_node. "offline" needs no network and no weights and marks what it
+    # cannot know as unknown; "openai" talks to any OpenAI-compatible chat-completions server with
+    # image inputs (Qwen-VL served by vLLM, Ollama or llama.cpp), falling back to offline per answer.
+    vlm:
+      backend: offline
+      endpoint: ""                         # e.g. http://localhost:8000/v1
+      model: ""                            # e.g. Qwen/Qwen2.5-VL-7B-Instruct
+      api_key_env: ""                      # name of the environment variable with the key, if any
+      timeout: 60.0                        # s per request
+    grounding:
+      views: 8                             # orbit views around the bounding-box centre
+      width: 320
+      height: 240
+      min_coverage: 0.95                   # of mesh samples within coverage_eps of the fused cloud
+      coverage_eps: 0.01                   # fraction of the bounding-box diagonal
+      min_voxel_iou: 0.8
+      max_extra_views: 8                   # next-best views added when coverage falls short
+      max_points: 80000                    # fused cloud after farthest point sampling
+      keypoints: 32

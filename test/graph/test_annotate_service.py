@@ -98,6 +98,42 @@ def test_bag_holds_the_same_banks_for_an_independent_reader(mug_response):
             assert (c_bag.params.ee_poses[0].position.x, c_bag.params.ee_poses[0].position.z) == (p.x, p.z)
 
 
+def test_language_and_visual_annotations_come_with_the_banks(mug_response):
+    import pathlib
+
+    from rosbags.highlevel import AnyReader
+
+    from aa_core.language import check_annotation
+    from aa_ros.conversions import cloud_from_msg, language_from_msg, part_from_msg
+
+    a = mug_response.annotation
+    parts = [part_from_msg(p) for p in a.parts]
+    assert {"body", "handle"} <= {p.label for p in parts}
+    assert a.coverage >= 0.95 and a.views >= 8 and a.header.frame_id == "asset/mug"
+    assert check_annotation(language_from_msg(a.language), parts) == []
+    points, normals, labels = cloud_from_msg(a.cloud)
+    assert len(points) == a.cloud.width > 1000 and set(labels.tolist()) == {p.part_id for p in parts}
+    assert {r.affordance for r in a.regions} >= {"grasp-for-use", "grasp-for-stability"}
+    assert any(k.name == "handle_center" for k in a.keypoints)
+    # every retained grasp names its anchor and that anchor's affordance; the handle's bank is full
+    anchors = {x.anchor_id: x for x in a.anchors}
+    retained = [c for b in mug_response.banks for c in b.candidates]
+    assert all(c.anchor_id in anchors and c.affordance == anchors[c.anchor_id].affordance for c in retained)
+    handle = next(x for x in a.anchors if x.kind == "part" and x.label == "handle")
+    assert sum(c.anchor_id == handle.anchor_id for c in retained) >= 20
+    assert {c.affordance for c in retained if c.anchor_id == handle.anchor_id} == {"grasp-for-use"}
+    # the bag holds the same annotation, readable by an independent reader
+    bag = pathlib.Path(mug_response.bag_path)
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/aa/annotations"]
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    assert len(msgs) == 1 and msgs[0].language.phrase == a.language.phrase
+    assert [p.label for p in msgs[0].parts] == [p.label for p in a.parts]
+    previews = bag.with_name(bag.name + "-previews")
+    assert sorted(p.name for p in previews.glob("*.png")) == ["affordances.png", "grasps.png", "parts.png",
+                                                              "views.png"]
+
+
 def test_retained_grasps_pass_again_when_resimulated(mug_response, record_property):
     """A fresh simulator re-runs a random sample of retained grasps read from the bag,
     with the full protocol: the lift, the gravity directions, the shake and the weak grip."""

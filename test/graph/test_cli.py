@@ -24,6 +24,10 @@ def test_aa_annotate_json_on_the_mug(tmp_path):
     assert fig["retained"] >= 200
     assert fig["generated"] >= fig["geometry_feasible"] >= fig["physics_validated"] >= fig["retained"]
     assert 0 < fig["pass_rate"] <= 1 and fig["retained_per_min"] > 0
+    ann = asset["annotation"]
+    assert {"body", "handle"} <= {p["label"] for p in ann["parts"]} and ann["coverage"] >= 0.95
+    assert ann["language_backend"] == "offline" and "material" in ann["uncertain_attributes"]
+    assert pathlib.Path(ann["previews"], "grasps.png").is_file()
     grasps = asset["grasps"]
     assert len(grasps) == fig["retained"]
     for g in grasps:
