@@ -29,7 +29,7 @@ from aa_core.errors import AnnotateError, ConfigError
 from aa_core.grounding import anchor_labels
 from aa_core.previews import preview_dir, write_previews
 from aa_core.schema import SKILLS, STAGE_IK_FEASIBLE
-from aa_core.symmetry import detect_rotational_symmetry
+from aa_core.symmetry import SymmetryAxis
 from aa_interfaces.action import Annotate
 from aa_interfaces.msg import AssetAnnotation, CandidateBank, FunnelCounts, StageTiming
 from aa_interfaces.srv import AnnotateAsset, GroundAsset, OptimizeCandidates
@@ -73,7 +73,6 @@ class CandidateNode(Node):
         self._group = ReentrantCallbackGroup()
         self._slots = threading.BoundedSemaphore(self.cfg.max_concurrent)
         self._core_log = logging.getLogger("aa_candidate_node")
-        self._symmetries = {}
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
         self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
                                             callback_group=self._group)
@@ -208,6 +207,7 @@ class CandidateNode(Node):
         annotation = grounded.annotation
         cloud_points, _, cloud_parts = cloud_from_msg(annotation.cloud)
         parts = [part_from_msg(p) for p in annotation.parts]
+        symmetry = whole_asset_symmetry(annotation)
         ground_time = time.monotonic() - t
         notes = ("floating end effector: IK/trajectory feasibility equals geometry feasibility",
                  *asset.warnings)
@@ -216,7 +216,7 @@ class CandidateNode(Node):
             span = (0.02 + 0.93 * k / len(skills), 0.02 + 0.93 * (k + 1) / len(skills))
             skill_banks, skill_rejected, timing = self._run_skill(
                 skill, grounded, asset, anchor_labels(anchors, parts, cloud_points, cloud_parts, skill),
-                emb, budget, seed, span, feedback, cancelled, notes)
+                symmetry, emb, budget, seed, span, feedback, cancelled, notes)
             banks += skill_banks
             rejected += skill_rejected
             timings.append((skill, (("ground", ground_time),) + timing))
@@ -243,7 +243,7 @@ class CandidateNode(Node):
                 bag.write(qos.BANK_TOPIC, m)
             bag.write(qos.MARKER_TOPIC, markers)
         self._marker_pub.publish(markers)
-        self._previews(bag_path, asset, annotation, retained, emb)
+        self._previews(bag_path, asset, annotation, cloud_points, cloud_parts, parts, retained, emb)
         f = total_funnel(banks)
         summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
                    f"{f.physics_validated} physics-validated, {f.retained} retained "
@@ -252,7 +252,7 @@ class CandidateNode(Node):
         feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
         return bank_msgs, annotation, str(bag_path), summary
 
-    def _run_skill(self, skill, grounded, asset, labels, emb, budget, seed, span, feedback,
+    def _run_skill(self, skill, grounded, asset, labels, symmetry, emb, budget, seed, span, feedback,
                    cancelled, notes):
         """Generate, optimize, validate, augment and rank one skill on the anchors ``labels`` describe.
 
@@ -294,7 +294,7 @@ class CandidateNode(Node):
         augmented = []
         if skill in AUGMENTED_SKILLS and emb.augmentation.max_parents > 0:
             stage("augment", 0.7)
-            extra = augment(asset, validated, emb, seed, self._symmetry(asset))
+            extra = augment(asset, validated, emb, seed, symmetry)
             extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra)
             augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
                                            feedback, (lo + 0.75 * (hi - lo), lo + 0.95 * (hi - lo)),
@@ -332,25 +332,16 @@ class CandidateNode(Node):
                                   self.cfg.validator_batch, progress, cancelled)
         return candidates_from_msg(out)
 
-    def _previews(self, bag_path, asset, annotation, retained, emb):
+    def _previews(self, bag_path, asset, annotation, points, labels, parts, retained, emb):
         """PNG pictures next to the bag; a drawing failure is logged, the annotation stands."""
         try:
-            points, _, labels = cloud_from_msg(annotation.cloud)
             written = write_previews(
-                preview_dir(bag_path), asset, points, labels, [part_from_msg(p) for p in annotation.parts],
+                preview_dir(bag_path), asset, points, labels, parts,
                 [keypoint_from_msg(k) for k in annotation.keypoints],
                 [region_from_msg(r) for r in annotation.regions], retained, emb)
             self.get_logger().info(f"previews: {', '.join(p.name for p in written)}")
         except Exception:  # pictures are for people; never lose a bank over one
             self.get_logger().warning(f"previews of {asset.name} failed: {traceback.format_exc()}")
-
-    def _symmetry(self, asset):
-        """Rotational symmetry of the asset (cached by asset id; None when there is none)."""
-        if asset.asset_id not in self._symmetries:
-            self._symmetries[asset.asset_id] = detect_rotational_symmetry(asset)
-            if len(self._symmetries) > 256:
-                self._symmetries.pop(next(iter(self._symmetries)))
-        return self._symmetries[asset.asset_id]
 
     def _bag_path(self, name: str, asset_id: str, seed: int) -> pathlib.Path:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "asset"
@@ -360,6 +351,15 @@ class CandidateNode(Node):
         while path.exists():
             path, k = base.with_name(f"{base.name}-{k}"), k + 1
         return path
+
+
+def whole_asset_symmetry(annotation):
+    """The asset's own rotational symmetry found by grounding (augmentation copies about it), or None."""
+    for s in annotation.symmetries:
+        if s.kind == s.KIND_ROTATIONAL and s.part_id == -1:
+            return SymmetryAxis(point=(s.point.x, s.point.y, s.point.z), axis=(s.axis.x, s.axis.y, s.axis.z),
+                                order=int(s.order), residual=float(s.residual))
+    return None
 
 
 def total_counts(bank_msgs) -> FunnelCounts:

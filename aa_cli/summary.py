@@ -36,7 +36,9 @@ def figures_json(pairs: List[PairFigures]) -> Dict[str, dict]:
 
 def annotation_summary(a, bag_path: str) -> dict:
     """The language and visual annotation of an annotate result, for people and JSON."""
-    previews = f"{bag_path}-previews" if bag_path else ""
+    from aa_core.previews import preview_dir
+
+    previews = str(preview_dir(bag_path)) if bag_path else ""
     return {
         "phrase": a.language.phrase, "sentence": a.language.sentence,
         "major_parts": list(a.language.major_parts),
@@ -51,9 +53,9 @@ def annotation_summary(a, bag_path: str) -> dict:
 
 
 def format_annotation(s: dict) -> str:
-    parts = ", ".join(p["label"] for p in s["parts"])
-    regions = ", ".join(f"{r['affordance']} ({s['parts'][r['part_id']]['label']})" if 0 <= r["part_id"] < len(
-        s["parts"]) else r["affordance"] for r in s["affordances"])
+    label = {p["part_id"]: p["label"] for p in s["parts"]}
+    parts = ", ".join(label.values())
+    regions = ", ".join(f"{r['affordance']} ({label.get(r['part_id'], 'object')})" for r in s["affordances"])
     return (f"  {s['phrase']!r}: parts {parts}; affordances {regions}; cloud coverage {s['coverage']:.3f} "
             f"from {s['views']} views; language {s['language_backend']}"
             + (f"; pictures in {s['previews']}" if s["previews"] else ""))

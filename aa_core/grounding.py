@@ -98,9 +98,9 @@ def ground(asset: Asset, cfg: GroundingConfig = GroundingConfig(), backend=None,
              asset.name, len(cloud.points), len(cloud.views), cloud.extra_views, cloud.coverage,
              cloud.voxel_iou)
     sub = farthest_point_indices(cloud.points, min(cfg.segment_points, len(cloud.points)))
-    sub_labels, parts = segment_parts(asset, cloud.points[sub], cloud.normals[sub], seed=cfg.seed)
-    labels = propagate_labels(cloud.points[sub], sub_labels, cloud.points)
     pts, nrm = cloud.points[sub], cloud.normals[sub]
+    sub_labels, parts = segment_parts(asset, pts, nrm, seed=cfg.seed)
+    labels = propagate_labels(pts, sub_labels, cloud.points)
     symmetries = detect_symmetries(asset, pts, sub_labels, parts)
     regions = affordance_regions(asset, pts, nrm, sub_labels, parts)
     kps = keypoints(asset, pts, nrm, sub_labels, parts, count=cfg.keypoints, seed=cfg.seed)

@@ -17,6 +17,7 @@ import os
 import pathlib
 import shutil
 import tempfile
+import time
 import weakref
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
@@ -597,8 +598,6 @@ class HandWorld:
         The state is saved before and restored after, so a following trial is
         unaffected (it resets everything anyway).
         """
-        import time
-
         self.require_open()
         state = p.saveState(physicsClientId=self.cid)
         n, t0 = 0, time.perf_counter()
