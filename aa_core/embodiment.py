@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pathlib
 from dataclasses import dataclass, fields
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import yaml
@@ -161,6 +161,115 @@ class RobustnessProtocol:
 
 
 @dataclass(frozen=True)
+class ArmSetup:
+    """The full arm the rollout node executes candidates on (``arm:`` block).
+
+    The URDF, ``ee_link`` and TCP offset are the ``embodiment:`` block's; the
+    position and velocity limits are the URDF's (velocity scaled by
+    ``velocity_scale``). Acceleration limits are not in a URDF, so they are
+    stated here (scaled by ``acceleration_scale``).
+    """
+
+    base_position: Tuple[float, ...]
+    base_quat: Tuple[float, ...]
+    arm_joints: Tuple[str, ...]
+    home: Tuple[float, ...]
+    joint_margin: float
+    acceleration_limits: Tuple[float, ...]
+    velocity_scale: float
+    acceleration_scale: float
+    position_gain: float
+    velocity_gain: float
+
+    def __post_init__(self):
+        n = len(self.arm_joints)
+        if n == 0:
+            raise ConfigError("arm.arm_joints must name at least one joint")
+        for name, want in (("base_position", 3), ("base_quat", 4), ("home", n), ("acceleration_limits", n)):
+            v = getattr(self, name)
+            if len(v) != want or not all(np.isfinite(v)):
+                raise ConfigError(f"arm.{name} must be {want} finite numbers, got {list(v)}")
+        if min(self.acceleration_limits) <= 0:
+            raise ConfigError(f"arm.acceleration_limits must be > 0, got {list(self.acceleration_limits)}")
+        for name in ("velocity_scale", "acceleration_scale"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ConfigError(f"arm.{name} must be in (0, 1], got {getattr(self, name)}")
+        for name in ("position_gain", "velocity_gain"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ConfigError(f"arm.{name} must be in (0, 1], got {getattr(self, name)}")
+        if not self.joint_margin >= 0:
+            raise ConfigError(f"arm.joint_margin must be >= 0, got {self.joint_margin}")
+
+
+@dataclass(frozen=True)
+class ExecutionProtocol:
+    """How a rollout executes a grasp on the full arm (``execution:`` block).
+
+    See :mod:`aa_core.rollout`.
+    """
+
+    pregrasp_distance: float
+    lift_height: float
+    success_height: float
+    close_steps: int
+    hold_steps: int
+    settle_steps: int
+    collision_margin: float
+    planning_time: float
+    planning_resolution: float
+    max_attempts: int
+    max_candidates: int
+    drop_after: int
+
+    def __post_init__(self):
+        for name in ("pregrasp_distance", "lift_height", "success_height", "planning_time",
+                     "planning_resolution"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ConfigError(f"execution.{name} must be > 0, got {getattr(self, name)}")
+        if self.success_height > self.lift_height:
+            raise ConfigError(f"execution.success_height {self.success_height} exceeds lift_height "
+                              f"{self.lift_height}")
+        if not self.collision_margin >= 0:
+            raise ConfigError(f"execution.collision_margin must be >= 0, got {self.collision_margin}")
+        for name in ("close_steps", "hold_steps", "settle_steps", "max_attempts", "max_candidates",
+                     "drop_after"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"execution.{name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class SceneRandomization:
+    """The table scene of a rollout and what is drawn per episode (``scene:`` block).
+
+    The table top is the plane z = 0 of the world the arm base is placed in.
+    Ranges are (low, high) and drawn uniformly.
+    """
+
+    table_size: Tuple[float, ...]
+    table_center: Tuple[float, ...]
+    object_x: Tuple[float, ...]
+    object_y: Tuple[float, ...]
+    mass_scale: Tuple[float, ...]
+    max_distractors: int
+    distractor_size: Tuple[float, ...]
+    distractor_clearance: float
+
+    def __post_init__(self):
+        if len(self.table_size) != 3 or min(self.table_size) <= 0:
+            raise ConfigError(f"scene.table_size must be 3 positive lengths, got {list(self.table_size)}")
+        if len(self.table_center) != 2:
+            raise ConfigError(f"scene.table_center must be (x, y), got {list(self.table_center)}")
+        for name in ("object_x", "object_y", "mass_scale", "distractor_size"):
+            r = getattr(self, name)
+            if len(r) != 2 or not all(np.isfinite(r)) or r[0] > r[1]:
+                raise ConfigError(f"scene.{name} must be a range (low <= high), got {list(r)}")
+        if self.mass_scale[0] <= 0 or self.distractor_size[0] <= 0:
+            raise ConfigError("scene.mass_scale and scene.distractor_size must be > 0")
+        if self.max_distractors < 0 or self.distractor_clearance < 0:
+            raise ConfigError("scene.max_distractors and scene.distractor_clearance must be >= 0")
+
+
+@dataclass(frozen=True)
 class Embodiment:
     gripper: Gripper
     validation: LiftProtocol
@@ -168,6 +277,9 @@ class Embodiment:
     augmentation: Augmentation
     robustness: RobustnessProtocol
     source: str
+    arm: Optional[ArmSetup] = None
+    execution: Optional[ExecutionProtocol] = None
+    scene: Optional[SceneRandomization] = None
 
     @property
     def name(self) -> str:
@@ -275,9 +387,22 @@ def load_embodiment(name: str, config_dir: pathlib.Path = CONFIG_DIR) -> Embodim
         augmentation=_build(Augmentation, params["augmentation"], f"{path}: augmentation"),
         robustness=_build(RobustnessProtocol, params["robustness"], f"{path}: robustness"),
         source=str(path),
+        # the full-arm blocks come together or not at all: without them the
+        # embodiment is a gripper only and cannot run rollouts
+        **_arm_blocks(params, path),
     )
     _check(emb)
     return emb
+
+
+def _arm_blocks(params: dict, path: pathlib.Path) -> dict:
+    blocks = {"arm": ArmSetup, "execution": ExecutionProtocol, "scene": SceneRandomization}
+    present = [k for k in blocks if k in params]
+    if not present:
+        return {}
+    if len(present) != len(blocks):
+        raise ConfigError(f"{path}: blocks {sorted(blocks)} come together; only {present} given")
+    return {k: _build(cls, params[k], f"{path}: {k}") for k, cls in blocks.items()}
 
 
 def resolve_data_uri(uri: str) -> pathlib.Path:

@@ -256,6 +256,62 @@ def write_obj(path: pathlib.Path, mesh: trimesh.Trimesh) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+class ShapeCache:
+    """Compound collision shapes of assets in one PyBullet client, least recently used evicted.
+
+    Parameters
+    ----------
+    cid : int
+        PyBullet client.
+    tmp : pathlib.Path
+        Folder for the hull OBJ files PyBullet reads (deleted right after).
+    logger : logging.Logger
+    size : int
+        Shapes kept.
+    """
+
+    def __init__(self, cid: int, tmp: pathlib.Path, logger: logging.Logger, size: int = 16):
+        self.cid, self.tmp, self.log, self.size = cid, tmp, logger, size
+        self._shapes: "OrderedDict[str, tuple]" = OrderedDict()
+        self._file_counter = 0
+
+    def get(self, asset: Asset, keep: str = ""):
+        """(shape id, centre of mass (3,), principal moments (3,), principal axes (3, 3)) of ``asset``.
+
+        ``keep`` names an asset whose shape must not be evicted (the one a
+        live body uses).
+        """
+        key = asset.asset_id
+        if key in self._shapes:
+            self._shapes.move_to_end(key)
+            return self._shapes[key]
+        hulls = convex_pieces(asset, self.log)
+        files = []
+        for hull in hulls:
+            # Bullet caches meshes by file name for the life of the process,
+            # so a name must never be reused for different geometry
+            self._file_counter += 1
+            path = self.tmp / f"part_{os.getpid()}_{id(self)}_{self._file_counter}.obj"
+            write_obj(path, hull)
+            files.append(str(path))
+        try:
+            shape = p.createCollisionShapeArray(
+                shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
+                meshScales=[[1.0, 1.0, 1.0]] * len(files), physicsClientId=self.cid)
+        finally:
+            for f in files:  # read by now; only the names must stay unique
+                pathlib.Path(f).unlink(missing_ok=True)
+        if shape < 0:
+            raise SimulationError(f"PyBullet could not build collision shapes of asset {key}")
+        moments, axes = convex_inertia(hulls, float(asset.mass), asset.center_of_mass)
+        entry = (shape, np.asarray(asset.center_of_mass, dtype=float), moments, axes)
+        self._shapes[key] = entry
+        stale = [k for k in self._shapes if k not in (key, keep)]
+        for old_key in stale[:max(0, len(self._shapes) - self.size)]:
+            p.removeCollisionShape(self._shapes.pop(old_key)[0], physicsClientId=self.cid)
+        return entry
+
+
 # ----------------------------------------------------------------------------
 # Motion profile
 
@@ -439,9 +495,6 @@ class HandWorld:
         self.cid = -1
         self.obj, self.asset = -1, None
         self.obj_rest = (np.zeros(3), np.array(_IDENTITY))
-        self._shapes: "OrderedDict[str, tuple]" = OrderedDict()
-        self._shape_cache_size = 16
-        self._file_counter = 0
         self._gravity = None
         self._non_contact = None
         self._tmp = pathlib.Path(tempfile.mkdtemp(prefix="aa_hand_world_"))
@@ -452,6 +505,7 @@ class HandWorld:
             if cid < 0:
                 raise SimulationError("cannot start a PyBullet DIRECT server")
             self.cid = cid
+            self._shapes = ShapeCache(cid, self._tmp, logger)
             p.resetSimulation(physicsClientId=cid)
             p.setTimeStep(self._v.time_step, physicsClientId=cid)
             p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, erp=HAND_ERP, physicsClientId=cid)
@@ -483,7 +537,7 @@ class HandWorld:
         if not asset.mass > 0.0 or not np.isfinite(asset.mass):
             raise AssetError(f"asset {asset.asset_id}: mass must be > 0, got {asset.mass}")
         cid = self.cid
-        shape, com, moments, axes = self._shape_for(asset)
+        shape, com, moments, axes = self._shapes.get(asset, keep=self.asset.asset_id if self.asset else "")
         if self.obj >= 0:
             p.removeBody(self.obj, physicsClientId=cid)
             self.obj, self.asset = -1, None
@@ -501,39 +555,6 @@ class HandWorld:
         self.obj_rest = (np.asarray(pos), np.asarray(orn))
         self.log.debug("object %s: %d convex parts, mass %.3f kg", asset.asset_id,
                        len(asset.collision_parts), asset.mass)
-
-    def _shape_for(self, asset: Asset):
-        key = asset.asset_id
-        if key in self._shapes:
-            self._shapes.move_to_end(key)
-            return self._shapes[key]
-        hulls = convex_pieces(asset, self.log)
-        files = []
-        for hull in hulls:
-            # Bullet caches meshes by file name for the life of the process,
-            # so a name must never be reused for different geometry
-            self._file_counter += 1
-            path = self._tmp / f"part_{os.getpid()}_{id(self)}_{self._file_counter}.obj"
-            write_obj(path, hull)
-            files.append(str(path))
-        try:
-            shape = p.createCollisionShapeArray(
-                shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
-                meshScales=[[1.0, 1.0, 1.0]] * len(files), physicsClientId=self.cid)
-        finally:
-            for f in files:  # read by now; only the names must stay unique
-                pathlib.Path(f).unlink(missing_ok=True)
-        if shape < 0:
-            raise SimulationError(f"PyBullet could not build collision shapes of asset {key}")
-        moments, axes = convex_inertia(hulls, float(asset.mass), asset.center_of_mass)
-        entry = (shape, np.asarray(asset.center_of_mass, dtype=float), moments, axes)
-        self._shapes[key] = entry
-        # evict least recently used shapes, never the one the current body uses
-        current = self.asset.asset_id if self.asset is not None else ""
-        stale = [k for k in self._shapes if k not in (key, current)]
-        for old_key in stale[:max(0, len(self._shapes) - self._shape_cache_size)]:
-            p.removeCollisionShape(self._shapes.pop(old_key)[0], physicsClientId=self.cid)
-        return entry
 
     def obj_pose(self) -> Tuple[np.ndarray, np.ndarray]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)

@@ -57,3 +57,38 @@
       max_parents: 300                     # best validated grasps per bank that get augmented
       perturbations_per_grasp: 1           # local perturbations (contact shift, yaw, width) each
       symmetry_copies: 4                   # copies about a detected rotational symmetry axis (0: off)
+    # The full arm for rollouts (aa_rollout_node): the URDF, ee_link and tcp_offset above,
+    # fixed at arm.base_* on a table whose top is the plane z = 0.
+    arm:
+      base_position: [0.0, 0.0, 0.0]
+      base_quat: [0.0, 0.0, 0.0, 1.0]      # x, y, z, w
+      arm_joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+      home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+      joint_margin: 0.01                   # rad kept from each URDF position limit
+      acceleration_limits: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2 (Franka datasheet)
+      velocity_scale: 0.5                  # of the URDF velocity limits
+      acceleration_scale: 0.3              # of acceleration_limits
+      position_gain: 0.3                   # PyBullet position control gains (0, 1]
+      velocity_gain: 1.0
+    execution:
+      pregrasp_distance: 0.10              # m back along the approach axis, as in validation
+      lift_height: 0.20                    # m straight up after closing
+      success_height: 0.15                 # m the object must have risen after the hold
+      close_steps: 120
+      hold_steps: 240                      # at the top of the lift
+      settle_steps: 240                    # the scene settles under gravity before the robot moves
+      collision_margin: 0.005              # m between robot and scene while planning
+      planning_time: 1.0                   # s OMPL may search per path
+      planning_resolution: 0.01            # rad between collision-checked states
+      max_attempts: 5                      # candidates executed per episode
+      max_candidates: 60                   # candidates considered per episode (infeasible ones included)
+      drop_after: 2                        # failed executions, without a success, that drop a candidate
+    scene:
+      table_size: [1.6, 1.6, 0.05]         # m
+      table_center: [0.4, 0.0]             # m; the top is at z = 0
+      object_x: [0.45, 0.65]               # m, object placement in front of the robot
+      object_y: [-0.20, 0.20]
+      mass_scale: [0.8, 1.2]               # of the asset's mass
+      max_distractors: 2                   # boxes on the table, 0..max per episode
+      distractor_size: [0.03, 0.06]        # m edge
+      distractor_clearance: 0.06           # m kept between a distractor and the object's footprint
