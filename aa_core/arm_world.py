@@ -94,6 +94,13 @@ class ArmWorld:
         if cid < 0:
             raise SimulationError("cannot start a PyBullet DIRECT server")
         self.cid = cid
+        self._build()
+
+    def _build(self) -> None:
+        """An empty world with the robot and the table, as after construction."""
+        emb, arm, cid = self.emb, self.emb.arm, self.cid
+        p.resetSimulation(physicsClientId=cid)
+        self.obj, self.asset, self.distractors = -1, None, []
         self._shapes = ShapeCache(cid, self._tmp, self.log)
         p.setTimeStep(emb.validation.time_step, physicsClientId=cid)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
@@ -139,7 +146,7 @@ class ArmWorld:
     # -- scene ---------------------------------------------------------------
 
     def set_scene(self, asset: Asset, position, quat, mass_scale: float, boxes: Sequence[Box]) -> None:
-        """Replace object and distractors: ``asset``'s frame at ``position, quat``, at rest.
+        """Reset the world to the robot, the table, ``asset`` at ``position, quat`` at rest, and ``boxes``.
 
         Raises
         ------
@@ -150,9 +157,8 @@ class ArmWorld:
         """
         self.require_open()
         cid = self.cid
-        for body in self.distractors + ([self.obj] if self.obj >= 0 else []):
-            p.removeBody(body, physicsClientId=cid)
-        self.distractors, self.obj, self.asset = [], -1, None
+        # a fresh world per scene: an episode's physics never depends on what ran before it
+        self._build()
         shape, com, moments, axes = self._shapes.get(asset)
         mass = float(asset.mass) * float(mass_scale)
         body = p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=shape, baseVisualShapeIndex=-1,

@@ -12,6 +12,7 @@ teleports. :mod:`aa_core.floating_gripper` (one hand) and
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 import pathlib
@@ -55,6 +56,7 @@ CHECK_EVERY = 10
 # Peak acceleration of the minimum-jerk profile is this times distance / duration^2.
 MIN_JERK_PEAK_ACC = 10.0 / np.sqrt(3.0)
 _IDENTITY = (0.0, 0.0, 0.0, 1.0)
+_MESH_FILES = itertools.count()
 
 
 # ----------------------------------------------------------------------------
@@ -273,7 +275,6 @@ class ShapeCache:
     def __init__(self, cid: int, tmp: pathlib.Path, logger: logging.Logger, size: int = 16):
         self.cid, self.tmp, self.log, self.size = cid, tmp, logger, size
         self._shapes: "OrderedDict[str, tuple]" = OrderedDict()
-        self._file_counter = 0
 
     def get(self, asset: Asset, keep: str = ""):
         """(shape id, centre of mass (3,), principal moments (3,), principal axes (3, 3)) of ``asset``.
@@ -289,9 +290,9 @@ class ShapeCache:
         files = []
         for hull in hulls:
             # Bullet caches meshes by file name for the life of the process,
-            # so a name must never be reused for different geometry
-            self._file_counter += 1
-            path = self.tmp / f"part_{os.getpid()}_{id(self)}_{self._file_counter}.obj"
+            # so a name must never be reused for different geometry (a cache's
+            # id() can be, once it is gone: the counter is process-wide)
+            path = self.tmp / f"part_{os.getpid()}_{next(_MESH_FILES)}.obj"
             write_obj(path, hull)
             files.append(str(path))
         try:

@@ -73,6 +73,8 @@ OFF_TABLE_Z = -0.05
 # Baseline grasps: tilt from vertical and depth of the TCP below the top.
 BASELINE_TILT = math.radians(15.0)
 BASELINE_MAX_DEPTH = 0.03
+# Lowest point (m) of the open hand allowed at a grasp or pre-grasp: above the table top.
+TABLE_CLEARANCE = 0.002
 # Hand opening speed (m/s per finger) when backing off after a failure.
 OPEN_SPEED = 0.1
 
@@ -144,7 +146,36 @@ class EpisodeRunner:
         root = self.model.model.frames[1].name
         self._base_geoms = [o.name for o in self.model.collision_objects() if o.link == root]
         self._pieces_cache: Tuple[str, list] = ("", [])
+        self._hand_points = self._hand_points_in_ee(hand_links)
         self.world = ArmWorld(emb, self.log)
+
+    def _hand_points_in_ee(self, hand_links) -> np.ndarray:
+        """(k, 3) hull vertices of the open hand and fingers in the ``ee_link`` frame."""
+        q = self.model.home
+        placed = dict(self.model.link_placements(q))
+        t_ee = pose_matrix(*self.model.fk(q))
+        inv = np.linalg.inv(t_ee)
+        pts = []
+        for o in self.model.collision_objects():
+            if o.link in hand_links:
+                v = np.asarray(o.geometry.points(), dtype=float)
+                t = inv @ placed[o.name]
+                pts.append(v @ t[:3, :3].T + t[:3, 3])
+        return np.vstack(pts)
+
+    def clear_of_table(self, positions: np.ndarray, quats: np.ndarray) -> np.ndarray:
+        """(n,) bool: the open hand at these ``ee_link`` poses and at their pre-grasps is above the table.
+
+        The cheap first cut of retrieval: a grasp whose hand would have to be
+        inside the table (the bank is object-centric and knows no support) is
+        not worth an IK solve.
+        """
+        rot = np.stack([quat_to_matrix(q) for q in quats])               # (n, 3, 3)
+        low = np.einsum("nij,kj->nki", rot, self._hand_points)[..., 2].min(axis=1)  # lowest hand point offset
+        approach_z = rot[:, 2, :] @ self.approach_axis
+        z = positions[:, 2] + low
+        z_pre = z - self.ex.pregrasp_distance * approach_z
+        return (z >= TABLE_CLEARANCE) & (z_pre >= TABLE_CLEARANCE)
 
     def _links_below(self, link: str) -> set:
         """``link`` and every link below it in the URDF tree (the hand and its fingers)."""
@@ -287,22 +318,23 @@ class EpisodeRunner:
         else:
             world_frame = False
         dropped = frozenset(dropped)
+        candidates = [c for c in candidates if c.candidate_id not in dropped]
+        if candidates:
+            pos, quat = self._world_poses(candidates, obj_pose, world_frame)
+            keep = self.clear_of_table(pos, quat)
+            table_cut = int(len(candidates) - keep.sum())
+            candidates = [(c, pp, qq) for c, pp, qq, k in zip(candidates, pos, quat, keep) if k]
+        else:
+            table_cut = 0
         log: List[RolloutAttempt] = []
         attempts = considered = 0
         last: Optional[tuple] = None
         success = False
         message = "no candidates" if not candidates else ""
-        for cand in candidates:
+        for cand, g_pos, g_quat in candidates:
             if attempts >= ex.max_attempts or considered >= ex.max_candidates:
                 break
-            if cand.candidate_id in dropped:
-                continue
             considered += 1
-            ee = cand.params.ee_poses[0]
-            if world_frame:
-                g_pos, g_quat = np.asarray(ee.position), np.asarray(ee.quat)
-            else:
-                g_pos, g_quat = compose(obj_pose[0], obj_pose[1], ee.position, ee.quat)
             box_poses = w.box_poses()
             motion = self._motions(asset, obj_pose, box_poses, scene.boxes, g_pos, g_quat, w.arm_q(), seed)
             if isinstance(motion, RolloutAttempt):
@@ -323,7 +355,8 @@ class EpisodeRunner:
                 break
         if not success and not message:
             if attempts == 0:
-                message = f"no feasible candidate among {considered} considered"
+                message = (f"no feasible candidate among {considered} considered "
+                           f"({table_cut} more would put the hand in the table)")
             else:
                 message = f"{attempts} executed candidate(s) failed: {log[-1].detail if log else ''}"
         extra = {}
@@ -337,6 +370,16 @@ class EpisodeRunner:
         return Rollout(success=success, attempts=attempts, considered=considered, times=tuple(times),
                        joint_positions=tuple(samples), attempt_log=tuple(log), message=message or "succeeded",
                        wall_time=time.perf_counter() - t0, physics_steps=w.steps, **base, **extra)
+
+    @staticmethod
+    def _world_poses(candidates, obj_pose, world_frame: bool):
+        """(n, 3) positions and (n, 4) quaternions of the candidates' ee_link in the world."""
+        pos = np.array([c.params.ee_poses[0].position for c in candidates], dtype=float)
+        quat = np.array([c.params.ee_poses[0].quat for c in candidates], dtype=float)
+        if world_frame:
+            return pos, quat
+        out = [compose(obj_pose[0], obj_pose[1], pp, qq) for pp, qq in zip(pos, quat)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
     # -- kinematics and planning ----------------------------------------------
 
@@ -355,9 +398,6 @@ class EpisodeRunner:
         ex, model = self.ex, self.model
         approach = quat_to_matrix(g_quat) @ self.approach_axis
         pre_pos = g_pos - ex.pregrasp_distance * approach
-        tcp = quat_to_matrix(g_quat) @ np.asarray(self.emb.gripper.tcp_offset)
-        if pre_pos[2] + tcp[2] < 0.0 or g_pos[2] + tcp[2] < 0.0:
-            return RolloutAttempt("", "", "ik_infeasible", "grasp or pre-grasp below the table top")
         goals = model.roll_variants(g_pos, g_quat, axis=tuple(self.approach_axis), angles=(0.0, math.pi))
         k, ik = model.goal_set_ik(goals, q0=q_now, seed=seed)
         if k < 0:

@@ -120,9 +120,22 @@ def test_fallback_after_a_failed_execution(runner, mug, mug_grasps, panda):
 
 def test_exhausted_bank_is_a_clear_failure(runner, mug, mug_grasps):
     r = runner.run(mug, [_unreachable(c) for c in mug_grasps[:3]], "bank", episode=0, seed=3)
-    assert not r.success and r.attempts == 0 and r.considered == 3
+    assert not r.success and r.attempts == 0 and 1 <= r.considered <= 3
     assert "no feasible candidate" in r.message
+    assert all(a.outcome == "ik_infeasible" for a in r.attempt_log)
     assert r.candidate_id == "" and r.ik_solution == ()
+
+
+def test_retrieval_cuts_hands_that_would_be_in_the_table(runner):
+    down = np.array([1.0, 0.0, 0.0, 0.0])          # ee_link z (approach) pointing down
+    tcp = runner.emb.gripper.tcp_offset[2]
+    pos = np.array([[0.5, 0.0, tcp + 0.02],         # fingertips 2 cm above the table
+                    [0.5, 0.0, tcp - 0.03],         # fingertips 3 cm into it
+                    [0.5, 0.0, 0.30]])
+    up = np.array([0.0, 0.0, 0.0, 1.0])             # approach from below: the pre-grasp is under the table
+    quats = np.stack([down, down, up])
+    pos[2, 2] = 0.05
+    assert runner.clear_of_table(pos, quats).tolist() == [True, False, False]
 
 
 def test_dropped_candidates_are_not_tried(runner, mug, mug_grasps):
