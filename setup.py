@@ -26,6 +26,7 @@ setup(
             "aa_candidate_node = aa_candidate_node.node:main",
             "aa_optimizer_node = aa_optimizer_node.node:main",
             "aa_validator_node = aa_validator_node.node:main",
+            "aa_rollout_node = aa_rollout_node.node:main",
         ],
     },
 )

@@ -23,6 +23,9 @@ import pybullet_data
 EVERYDAY = ("objects/mug.urdf", "duck_vhacd.urdf", "teddy_vhacd.urdf", "cube_small.urdf",
             "sphere_small.urdf", "lego/lego.urdf", "jenga/jenga.urdf", "domino/domino.urdf")
 
+# Paper, rollout collection (Data Succ. %, Traj./h, Att./Succ.) with annotations and without.
+PAPER_ROLLOUTS = {"bank": (90.5, 300, 1.11), "baseline": (29.0, 70, 3.45)}
+PAPER_EXEC = {"grasp": 98.1}
 # Paper, audited suite (Pass %, Ready %, Ann./min, Accept#/Ready).
 PAPER = {"grasp": (60.3, 96.4, 800, 1220), "bi_grasp": (38.5, 90.5, 105, 390)}
 PAPER_CLUSTERS = {"grasp": 176}
@@ -79,10 +82,11 @@ def cmd_bench(args) -> int:
     bound = measure_bound(args.embodiment or "franka_panda")
     sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
                      f"{args.validators} validators\n")
-    with GraphSession(args) as session:
+    with GraphSession(args, rollouts=args.rollouts > 0) as session:
         t0 = time.monotonic()
         reports = BatchRunner(session.client, args, assets).run()
         wall = time.monotonic() - t0
+        rollout_lines, rollout_json = (rollout_bench(session, args, reports) if args.rollouts > 0 else ([], {}))
     pairs = [p for r in reports for p in r.pop("_pairs")]
     rows = skill_rows(pairs, wall_seconds=wall)
     simulated = sum(p.ik_feasible for p in pairs)
@@ -118,11 +122,85 @@ def cmd_bench(args) -> int:
         f"ours: {simulated} candidates simulated in {wall:.0f} s = {ours:.1f}/s "
         f"= {100 * ours / bound_total:.0f}% of the bound",
         f"failed assets: {len(failures)}",
-    ] + [f"  {a}: {m}" for a, m in failures]
+    ] + [f"  {a}: {m}" for a, m in failures] + rollout_lines
     print("\n".join(lines))
     if args.json_out:
         pathlib.Path(args.json_out).write_text(json.dumps(
             {"assets": len(assets), "wall_time": wall, "bound": bound, "throughput": ours,
              "skills": {k: v.__dict__ for k, v in rows.items()}, "failures": failures,
-             "reports": reports}, indent=1))
+             "rollouts": rollout_json, "reports": reports}, indent=1, default=str))
     return 0
+
+
+def rollout_bench(session, args, reports) -> tuple:
+    """Collect ``args.rollouts`` episodes per policy on every annotated asset's bag; the table lines.
+
+    Both policies run on the same scenes (same seeds) in the same graph, one
+    asset after the other. The figures are recomputed from the rollouts in
+    the rollout bags (:func:`aa_core.rollout_metrics.collection_metrics`),
+    each policy over its own summed collection wall clock.
+    """
+    from aa_core.rollout_metrics import collection_metrics
+    from aa_interfaces.action import CollectRollouts
+    from aa_ros import qos
+    from aa_ros.bag import read_messages
+    from aa_ros.conversions import rollout_from_msg
+
+    from .main import _collect_rollouts
+
+    skill = "grasp" if "grasp" in args.skills else args.skills[0]
+    rollouts = {"bank": [], "baseline": []}
+    walls = {"bank": 0.0, "baseline": 0.0}
+    per_asset, failures = [], []
+    for r in reports:
+        if not r["success"] or not r.get("bag_path"):
+            continue
+        goal = CollectRollouts.Goal(bag_path=r["bag_path"], skill=skill, embodiment=args.embodiment or "",
+                                    episodes=args.rollouts, seed=args.seed, baseline=True)
+        _, result = _collect_rollouts(session.rollout_client, goal)
+        if not result.success:
+            failures.append((r["asset"], result.message))
+            continue
+        got = {"bank": [], "baseline": []}
+        for _, _, _, msg in read_messages(result.bag_path, topics=[qos.ROLLOUT_TOPIC]):
+            ro = rollout_from_msg(msg)
+            got[ro.policy].append(ro)
+        for policy, metrics in (("bank", result.metrics), ("baseline", result.baseline_metrics)):
+            walls[policy] += {m.name: m.value for m in metrics}.get("wall_time", 0.0)
+            rollouts[policy] += got[policy]
+        bank_m = collection_metrics(got["bank"], 1.0)
+        per_asset.append((pathlib.Path(r["asset"]).stem, bank_m, collection_metrics(got["baseline"], 1.0),
+                          len(result.dropped_candidates)))
+    m = {k: collection_metrics(v, walls[k]) for k, v in rollouts.items()}
+
+    def pct(x):
+        return "-" if x != x else f"{100 * x:.1f}"
+
+    def num(x, fmt):
+        return "-" if x != x else format(x, fmt)
+
+    pb, pn = PAPER_ROLLOUTS["bank"], PAPER_ROLLOUTS["baseline"]
+    lines = [
+        "",
+        f"rollouts: {len(per_asset)} assets x {args.rollouts} episodes per policy on the full arm, "
+        f"{getattr(args, 'workers', None) or 2} workers",
+        f"{'asset':<22} {'bank Exec@1 %':>14} {'Exec %':>7} {'Data %':>7} {'base Data %':>12} {'dropped':>8}",
+    ]
+    for name, b, n, dropped in per_asset:
+        lines.append(f"{name:<22} {pct(b['exec_first']):>14} {pct(b['exec_fallback']):>7} "
+                     f"{pct(b['data_success']):>7} {pct(n['data_success']):>12} {dropped:>8}")
+    lines += [
+        "",
+        f"{'policy':<9} {'episodes':>8} {'Exec@1 %':>9} {'Exec % (paper)':>15} {'Data Succ. % (paper)':>21} "
+        f"{'Traj./h (paper)':>16} {'Att./Succ. (paper)':>19}",
+    ]
+    for policy, ref in (("bank", pb), ("baseline", pn)):
+        x = m[policy]
+        exec_ref = f"({PAPER_EXEC[skill]:g})" if policy == "bank" and skill in PAPER_EXEC else ""
+        lines.append(f"{policy:<9} {x['episodes']:>8.0f} {pct(x['exec_first']):>9} {pct(x['exec_fallback']):>6} "
+                     f"{exec_ref:>8} {pct(x['data_success']):>12} {'(' + format(ref[0], 'g') + ')':>8} "
+                     f"{num(x['traj_per_hour'], '.0f'):>7} {'(' + format(ref[1], 'g') + ')':>8} "
+                     f"{num(x['attempts_per_success'], '.2f'):>10} {'(' + format(ref[2], 'g') + ')':>8}")
+    lines.append(f"rollout failures: {len(failures)}")
+    lines += [f"  {a}: {msg}" for a, msg in failures]
+    return lines, {"metrics": m, "per_asset": [(a, b, n, d) for a, b, n, d in per_asset], "failures": failures}

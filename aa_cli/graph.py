@@ -12,7 +12,10 @@ from typing import List, Optional
 
 from aa_core.embodiment import CONFIG_DIR
 
-NODE_MODULES = ("aa_vl_node.node", "aa_optimizer_node.node", "aa_candidate_node.node")
+NODE_MODULES = ("aa_vl_node.node", "aa_optimizer_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
+# nodes that write bags and take the graph's output_dir
+RECORDING_NODES = ("aa_candidate_node.node", "aa_rollout_node.node")
+ROLLOUT_MODULE = "aa_rollout_node.node"
 VALIDATOR_MODULE = "aa_validator_node.node"
 
 
@@ -30,13 +33,21 @@ def random_domain() -> int:
 
 
 class Graph:
-    """The node processes, each its own Python process talking over DDS."""
+    """The node processes, each its own Python process talking over DDS.
+
+    ``rollout_workers`` is the number of PyBullet worker processes the
+    rollout node owns (it starts them itself); ``prestart_rollouts`` has it
+    start them with the node instead of at its first goal.
+    """
 
     def __init__(self, domain: int, validators: int, output_dir: pathlib.Path,
                  config_dir: pathlib.Path = CONFIG_DIR, log_dir: Optional[pathlib.Path] = None,
-                 extra_params: Optional[List[str]] = None):
+                 extra_params: Optional[List[str]] = None, rollout_workers: int = 2,
+                 prestart_rollouts: bool = False):
         self.domain = domain
         self.validators = validators
+        self.rollout_workers = rollout_workers
+        self.prestart_rollouts = prestart_rollouts
         self.output_dir = pathlib.Path(output_dir).resolve()
         self.config_dir = pathlib.Path(config_dir).resolve()
         self.log_dir = log_dir
@@ -65,7 +76,10 @@ class Graph:
 
     def start(self) -> "Graph":
         for module in NODE_MODULES:
-            params = ["-p", f"output_dir:={self.output_dir}"] if "candidate" in module else []
+            params = ["-p", f"output_dir:={self.output_dir}"] if module in RECORDING_NODES else []
+            if module == ROLLOUT_MODULE:
+                params += ["-p", f"rollout_workers:={self.rollout_workers}",
+                           "-p", f"prestart_workers:={'true' if self.prestart_rollouts else 'false'}"]
             self._spawn(module, module.split(".")[0], params)
         for i in range(self.validators):
             self._spawn(VALIDATOR_MODULE, f"aa_validator_{i}",

@@ -1,6 +1,7 @@
 """`aa`: annotate assets, run the graph, inspect and replay bags.
 
     aa annotate ASSET... [--skills grasp] [--embodiment franka_panda] [--out DIR] [--seed N] [--json]
+    aa rollout BAG_OR_ASSET [--episodes N] [--seed S] [--baseline] [--workers W] [--json]
     aa up [--domain N] [--validators N]
     aa bank BAG
     aa replay BAG
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import math
 import os
 import pathlib
 import signal
@@ -51,10 +53,18 @@ def _progress(line: str) -> None:
 
 
 class GraphSession:
-    """An rclpy client on ``domain`` with an action client, and a private graph if none runs there."""
+    """An rclpy client on ``domain`` with action clients, and a private graph if none runs there.
 
-    def __init__(self, args):
+    ``annotate``/``rollouts`` say which action servers the command needs: a
+    graph on ``--domain`` is used when it serves them; otherwise a private graph
+    is started (its rollout node starting its workers right away when
+    ``rollouts``) and waited for.
+    """
+
+    def __init__(self, args, annotate: bool = True, rollouts: bool = False):
         self.args = args
+        self.annotate = annotate
+        self.rollouts = rollouts
         self.domain = args.domain if args.domain is not None else random_domain()
         self.out_dir = pathlib.Path(args.out).resolve()
         self.graph = None
@@ -64,27 +74,47 @@ class GraphSession:
         from rclpy.action import ActionClient
         from rclpy.executors import SingleThreadedExecutor
 
-        from aa_interfaces.action import Annotate
+        from aa_interfaces.action import Annotate, CollectRollouts
         from aa_ros import qos
 
         rclpy.init(args=None, domain_id=self.domain)
         self.node = rclpy.create_node("aa_cli")
         self.client = ActionClient(self.node, Annotate, qos.ANNOTATE_ACTION)
+        self.rollout_client = ActionClient(self.node, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION)
+        wanted = [(c, name) for c, name, want in ((self.client, qos.ANNOTATE_ACTION, self.annotate),
+                                                  (self.rollout_client, qos.COLLECT_ROLLOUTS_ACTION, self.rollouts))
+                  if want]
+        needed = [c for c, _ in wanted]
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
         self.spinner.start()
         try:
-            if not self.client.wait_for_server(timeout_sec=1.0 if self.args.domain is not None else 0.0):
+            wait = 1.0 if self.args.domain is not None else 0.0
+            found = [c.wait_for_server(timeout_sec=wait) for c in needed]
+            if any(found) and not all(found):  # a graph is there: give its other nodes a moment
+                found = [ok or c.wait_for_server(timeout_sec=10.0) for c, ok in zip(needed, found)]
+            if any(found) and not all(found):
+                # a graph runs there but lacks a node this command needs: never start a second one
+                missing = ", ".join(name for (_, name), ok in zip(wanted, found) if not ok)
+                raise RuntimeError(f"the graph on ROS domain {self.domain} has no {missing}")
+            if not all(found):
                 sys.stderr.write(f"starting the graph on ROS domain {self.domain} "
                                  f"({self.args.validators} validators)\n")
                 self.graph = Graph(self.domain, self.args.validators, self.out_dir,
-                                   log_dir=self.out_dir / "logs" if self.args.logs else None).start()
+                                   log_dir=self.out_dir / "logs" if self.args.logs else None,
+                                   rollout_workers=getattr(self.args, "workers", None) or 2,
+                                   prestart_rollouts=self.rollouts).start()
                 deadline = time.monotonic() + GRAPH_START_TIMEOUT
-                while not self.client.wait_for_server(timeout_sec=0.5):
-                    if not self.graph.alive() or time.monotonic() > deadline:
-                        raise RuntimeError("the graph did not come up (run with --logs to see why)")
-                _wait_for_validators(self.node, deadline)
+                for c in needed:
+                    while not c.wait_for_server(timeout_sec=0.5):
+                        if not self.graph.alive() or time.monotonic() > deadline:
+                            raise RuntimeError("the graph did not come up (run with --logs to see why)")
+                if self.annotate:
+                    _wait_for_validators(self.node, deadline)
+            elif self.rollouts and getattr(self.args, "workers", None) is not None:
+                sys.stderr.write(f"using the graph running on ROS domain {self.domain}; "
+                                 "--workers applies to graphs this command starts\n")
         except BaseException:
             self.__exit__()
             raise
@@ -230,13 +260,15 @@ def _wait_for_validators(node, deadline):
 def cmd_up(args) -> int:
     domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
     graph = Graph(domain, args.validators, pathlib.Path(args.out),
-                  log_dir=pathlib.Path(args.out) / "logs" if args.logs else None)
+                  log_dir=pathlib.Path(args.out) / "logs" if args.logs else None,
+                  rollout_workers=args.workers)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     graph.start()
     print(f"graph up on ROS domain {domain}: {len(graph.procs)} processes "
-          f"({args.validators} validators); bags under {graph.output_dir}; Ctrl-C stops", flush=True)
+          f"({args.validators} validators; the rollout node runs {args.workers} workers); "
+          f"bags under {graph.output_dir}; Ctrl-C stops", flush=True)
     code = 0
     while not stop.wait(0.5):
         if not graph.alive():
@@ -245,6 +277,153 @@ def cmd_up(args) -> int:
             break
     graph.stop()
     return code
+
+
+def _as_bag(target: str):
+    """``target`` as a bag path (a rosbag2 directory or an .mcap file), or None for an asset."""
+    path = pathlib.Path(target).expanduser()
+    if path.is_dir() and ((path / "metadata.yaml").is_file() or any(path.glob("*.mcap"))):
+        return path.resolve()
+    if path.is_file() and path.suffix == ".mcap":
+        return path.resolve()
+    return None
+
+
+# table order; metrics the node sends beyond these follow them
+ROLLOUT_METRICS = ("episodes", "successes", "executable_episodes", "exec_first", "exec_fallback", "data_success",
+                   "traj_per_hour", "attempts_per_success", "wall_time")
+
+
+COUNT_METRICS = ("episodes", "successes", "executable_episodes")
+
+
+def _metric_text(name: str, value) -> str:
+    # a ratio without a denominator (no success, nothing executable) is NaN: shown as "-"
+    if value is None or math.isnan(value):
+        return "-"
+    if name in COUNT_METRICS:
+        return str(int(round(value)))
+    if name in ("traj_per_hour", "wall_time"):
+        return f"{value:.1f}"
+    return f"{value:.3f}"
+
+
+def _json_metrics(metrics: dict) -> dict:
+    """NaN (no denominator) becomes null, so the output is strict JSON."""
+    return {k: (None if math.isnan(v) else v) for k, v in metrics.items()}
+
+
+def format_rollout_metrics(bank: dict, baseline: dict = None) -> str:
+    """The collection metrics as a small table: bank (and baseline) side by side."""
+    names = [k for k in ROLLOUT_METRICS if k in bank or (baseline and k in baseline)]
+    names += [k for k in list(bank) + list(baseline or {}) if k not in names]
+    names = list(dict.fromkeys(names))
+    width = max([len(n) for n in names] + [6])
+    header = f"{'metric':<{width}} {'bank':>10}" + (f" {'baseline':>10}" if baseline is not None else "")
+    rows = [header]
+    for n in names:
+        row = f"{n:<{width}} {_metric_text(n, bank.get(n)):>10}"
+        if baseline is not None:
+            row += f" {_metric_text(n, baseline.get(n)):>10}"
+        rows.append(row)
+    return "\n".join(rows)
+
+
+def cmd_rollout(args) -> int:
+    from aa_interfaces.action import CollectRollouts
+
+    if args.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    bag = _as_bag(args.target)
+    # what the annotate step (shared with `aa annotate`) reads from args
+    args.skills, args.parallel = [args.skill], 1
+    annotated = None
+    try:
+        with GraphSession(args, annotate=bag is None, rollouts=True) as session:
+            if bag is None:
+                (annotated,) = BatchRunner(session.client, args, [args.target]).run()
+                annotated.pop("_pairs", None)
+                annotated.pop("grasps", None)  # every retained grasp: `aa annotate --json` has them
+                table = annotated.pop("_table", None)
+                if not annotated["success"]:
+                    if args.json:
+                        json.dump({"domain": session.domain, "target": args.target, "annotate": annotated,
+                                   "success": False, "message": f"annotation failed: {annotated['message']}"},
+                                  sys.stdout, indent=1)
+                        sys.stdout.write("\n")
+                    else:
+                        print(f"{args.target}: annotation FAILED: {annotated['message']}", file=sys.stderr)
+                    return 1
+                if table and not args.json:
+                    print(table)
+                    print(f"bag: {annotated['bag_path']}")
+                path = pathlib.Path(args.target).expanduser()
+                asset_uri = str(path.resolve()) if path.exists() else args.target
+            goal = CollectRollouts.Goal(bag_path=str(bag) if bag is not None else "",
+                                        asset_uri="" if bag is not None else asset_uri, skill=args.skill,
+                                        embodiment=args.embodiment or "", episodes=args.episodes,
+                                        seed=args.seed, baseline=args.baseline)
+            status, result = _collect_rollouts(session.rollout_client, goal)
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    metrics = {m.name: m.value for m in result.metrics}
+    baseline = {m.name: m.value for m in result.baseline_metrics} if args.baseline else None
+    if args.json:
+        report = {"domain": session.domain, "target": args.target, "annotate": annotated,
+                  "success": bool(result.success), "message": result.message, "bag_path": result.bag_path,
+                  "vqa_path": result.vqa_path, "episodes": int(result.episodes), "metrics": _json_metrics(metrics),
+                  "baseline_metrics": _json_metrics(baseline or {}),
+                  "dropped_candidates": list(result.dropped_candidates)}
+        json.dump(report, sys.stdout, indent=1, allow_nan=False)
+        sys.stdout.write("\n")
+    else:
+        print(result.message if result.success else f"rollouts FAILED: {result.message}")
+        if metrics:
+            print(format_rollout_metrics(metrics, baseline))
+        if result.dropped_candidates:
+            print(f"dropped candidates: {len(result.dropped_candidates)}")
+        if result.bag_path:
+            print(f"bag: {result.bag_path}")
+        if result.vqa_path:
+            print(f"vqa: {result.vqa_path}")
+    return 0 if result.success else 1
+
+
+def _collect_rollouts(client, goal):
+    """Send a CollectRollouts goal, show its feedback, return (status, result); Ctrl-C cancels it."""
+    def on_feedback(msg):
+        f = msg.feedback
+        _progress(f"rollouts: {f.episodes_done}/{f.episodes_total} episodes ({100 * f.fraction:.0f}%), "
+                  f"{f.policy} successes {f.successes}")
+
+    sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+    handle = None
+    try:
+        while not sent.done():
+            time.sleep(0.05)
+        handle = sent.result()
+        if not handle.accepted:
+            raise RuntimeError("the rollout goal was rejected")
+        future = handle.get_result_async()
+        while not future.done():
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        if handle is None:
+            raise
+        sys.stderr.write("\ncancelling the collection\n")
+        handle.cancel_goal_async()
+        future = handle.get_result_async()
+        deadline = time.monotonic() + 60.0
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise RuntimeError("the rollout node did not answer the cancel")
+            time.sleep(0.05)
+    if sys.stderr.isatty():
+        sys.stderr.write("\n")
+    answer = future.result()
+    return answer.status, answer.result
 
 
 def cmd_bank(args) -> int:
@@ -282,8 +461,9 @@ def cmd_replay(args) -> int:
     try:
         for topic, _, _, msg in read_messages(args.bag):
             if topic not in pubs:
-                profile = qos.MARKER_QOS if topic == qos.MARKER_TOPIC else qos.BANK_QOS
-                pubs[topic] = node.create_publisher(type(msg), topic, profile)
+                # the profile the graph publishes the topic with, so subscribers written for
+                # the live graph (latched banks, annotations, markers, rollouts) match
+                pubs[topic] = node.create_publisher(type(msg), topic, qos.topic_qos(topic))
             pubs[topic].publish(msg)
             n += 1
         print(f"republished {n} messages on {sorted(pubs)} (domain {domain}); "
@@ -334,7 +514,29 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--validators", type=int, default=cores)
     u.add_argument("--out", default="annotations")
     u.add_argument("--logs", action="store_true")
+    u.add_argument("--workers", type=int, default=2, help="rollout worker processes (default 2)")
     u.set_defaults(func=cmd_up)
+
+    ro = sub.add_parser("rollout", help="execute an asset's bank candidates on the full arm and record rollouts")
+    ro.add_argument("target", metavar="BAG_OR_ASSET",
+                    help="a bag holding banks, or an asset to annotate first (mesh or URDF)")
+    ro.add_argument("--episodes", type=int, default=10, help="episodes per policy (default 10)")
+    ro.add_argument("--seed", type=int, default=0, help="episode k uses seed + k; also the annotation seed")
+    ro.add_argument("--embodiment", default="", help="embodiment name under config/embodiments")
+    ro.add_argument("--skill", default="grasp", help="skill whose banks are executed (default grasp)")
+    ro.add_argument("--baseline", action="store_true",
+                    help="also run the no-annotation baseline on the same scenes")
+    ro.add_argument("--workers", type=int, default=None,
+                    help="rollout worker processes when this command starts the graph (default 2)")
+    ro.add_argument("--budget", type=int, default=0, help="candidates per skill when annotating (0: default)")
+    ro.add_argument("--out", default="annotations",
+                    help="folder for bags when this command starts the graph (default ./annotations)")
+    ro.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    ro.add_argument("--domain", type=int, default=None,
+                    help="ROS domain of a running graph (default: start a private graph on a random domain)")
+    ro.add_argument("--validators", type=int, default=cores, help=f"validator processes (default {cores})")
+    ro.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
+    ro.set_defaults(func=cmd_rollout)
 
     b = sub.add_parser("bank", help="summarise the banks in a bag")
     b.add_argument("bag")
@@ -353,9 +555,13 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--parallel", type=int, default=2)
     bn.add_argument("--logs", action="store_true")
     bn.add_argument("--json-out", default="", help="also write the figures to this JSON file")
+    bn.add_argument("--rollouts", type=int, default=0,
+                    help="then execute each asset's bank on the full arm for N episodes, "
+                         "against the no-annotation baseline on the same scenes (0: skip)")
+    bn.add_argument("--workers", type=int, default=None, help="rollout worker processes (default 2)")
     bn.set_defaults(func=_bench, json=False)
 
-    r = sub.add_parser("replay", help="republish a bag's banks and markers on their topics")
+    r = sub.add_parser("replay", help="republish a bag's banks, annotations, markers and rollouts on their topics")
     r.add_argument("bag")
     r.add_argument("--domain", type=int, default=None)
     r.add_argument("--hold", type=float, default=10.0, help="seconds to stay up after publishing")
@@ -367,6 +573,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "validators", 1) < 1:
         print("error: --validators must be >= 1", file=sys.stderr)
+        return 2
+    if getattr(args, "workers", None) is not None and args.workers < 1:
+        print("error: --workers must be >= 1", file=sys.stderr)
         return 2
     try:
         return args.func(args)

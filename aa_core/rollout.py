@@ -330,7 +330,7 @@ class EpisodeRunner:
         attempts = considered = 0
         last: Optional[tuple] = None
         success = False
-        message = "no candidates" if not candidates else ""
+        message = "" if candidates or table_cut else "no candidates"
         for cand, g_pos, g_quat in candidates:
             if attempts >= ex.max_attempts or considered >= ex.max_candidates:
                 break

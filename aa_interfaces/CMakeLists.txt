@@ -9,6 +9,7 @@ find_package(geometry_msgs REQUIRED)
 find_package(shape_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
+find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Asset.msg"
@@ -30,12 +31,15 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Symmetry.msg"
   "msg/LanguageAnnotation.msg"
   "msg/AssetAnnotation.msg"
+  "msg/RolloutAttempt.msg"
+  "msg/Rollout.msg"
   "srv/AnnotateAsset.srv"
   "srv/GroundAsset.srv"
   "srv/OptimizeCandidates.srv"
   "srv/ValidateCandidates.srv"
   "action/Annotate.action"
-  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs shape_msgs sensor_msgs action_msgs
+  "action/CollectRollouts.action"
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs shape_msgs sensor_msgs trajectory_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -1,5 +1,7 @@
 """Rollout node: full-robot execution of ranked bank candidates.
 
-Not implemented yet: the arm embodiment, goal-set IK, planning and execution
-are their own piece of work. Nothing here is started by `aa up`.
+``node.py`` is the ROS plumbing (/aa/collect_rollouts, /aa/rollouts, bags);
+``workers.py`` the pool of PyBullet worker processes; ``collection.py`` the
+pure pieces of a collection (bank choice, pruning, VQA part names). The
+episodes themselves are :mod:`aa_core.rollout`.
 """

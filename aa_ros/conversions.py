@@ -312,3 +312,99 @@ def language_from_msg(m: M.LanguageAnnotation) -> S.LanguageAnnotation:
         attributes=tuple(zip(m.attribute_names, m.attribute_values)),
         uncertain_attributes=tuple(m.uncertain_attributes), backend=m.backend, rejected=m.rejected,
         rejection_reasons=tuple(m.rejection_reasons))
+
+
+# ---------------------------------------------------------------- rollouts
+
+ROLLOUT_FRAME = "world"
+_NS = 1_000_000_000
+
+
+def duration_msg(seconds: float):
+    """builtin_interfaces/Duration of ``seconds``, rounded to the nanosecond (sec may be negative)."""
+    from builtin_interfaces.msg import Duration
+
+    ns = round(float(seconds) * _NS)
+    return Duration(sec=ns // _NS, nanosec=ns % _NS)
+
+
+def duration_from_msg(m) -> float:
+    # One correctly rounded division of the integer nanoseconds, so a time that came from a
+    # value on the nanosecond grid (n / 1e9) comes back bit for bit.
+    return (m.sec * _NS + m.nanosec) / _NS
+
+
+def rollout_msg(r, stamp=None, collection_id: str = "") -> M.Rollout:
+    """``aa_interfaces/Rollout`` of an :class:`aa_core.rollout_types.Rollout`.
+
+    Parameters
+    ----------
+    r : Rollout
+    stamp : builtin_interfaces/Time, optional
+        Header stamp (also the joint trajectory's start).
+    collection_id : str, optional
+        The collection (bag name) the episode belongs to; not part of the core type.
+
+    Notes
+    -----
+    Joint sample times become ``Duration``s, so they are kept to the nanosecond;
+    everything else round-trips exactly through :func:`rollout_from_msg`.
+    """
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    width = len(r.joint_names)
+    if len(r.times) != len(r.joint_positions):
+        raise ValueError(f"rollout {r.policy}/{r.episode}: {len(r.times)} times for "
+                         f"{len(r.joint_positions)} joint samples")
+    if any(len(row) != width for row in r.joint_positions):
+        raise ValueError(f"rollout {r.policy}/{r.episode}: joint samples must have "
+                         f"{width} values (joint_names)")
+    m = M.Rollout()
+    if stamp is not None:
+        m.header.stamp = stamp
+    m.header.frame_id = ROLLOUT_FRAME
+    m.collection_id = collection_id
+    m.asset_id, m.asset_uri, m.asset_name = r.asset_id, r.asset_uri, r.asset_name
+    m.skill, m.embodiment, m.policy = r.skill, r.embodiment, r.policy
+    m.episode, m.seed = int(r.episode), int(r.seed)
+    m.success = bool(r.success)
+    m.attempts, m.considered = int(r.attempts), int(r.considered)
+    m.candidate_id, m.anchor_id, m.affordance = r.candidate_id, r.anchor_id, r.affordance
+    m.approach_side = r.approach_side
+    m.object_pose, m.grasp_pose = pose_msg(r.object_pose), pose_msg(r.grasp_pose)
+    m.ik_solution = [float(x) for x in r.ik_solution]
+    traj = JointTrajectory(joint_names=list(r.joint_names))
+    if stamp is not None:
+        traj.header.stamp = stamp
+    traj.points = [JointTrajectoryPoint(positions=[float(x) for x in row], time_from_start=duration_msg(t))
+                   for t, row in zip(r.times, r.joint_positions)]
+    m.joint_samples = traj
+    m.randomization = metrics_msg(r.randomization)
+    m.distractor_poses = [pose_msg(p) for p in r.distractor_poses]
+    m.attempt_log = [M.RolloutAttempt(candidate_id=a.candidate_id, anchor_id=a.anchor_id, outcome=a.outcome,
+                                      detail=a.detail, executed=bool(a.executed)) for a in r.attempt_log]
+    m.wall_time = float(r.wall_time)
+    m.physics_steps = int(r.physics_steps)
+    m.message = r.message
+    return m
+
+
+def rollout_from_msg(m: M.Rollout):
+    """The :class:`aa_core.rollout_types.Rollout` of an ``aa_interfaces/Rollout`` (see :func:`rollout_msg`)."""
+    from aa_core.rollout_types import Rollout, RolloutAttempt
+
+    points = m.joint_samples.points
+    return Rollout(
+        asset_id=m.asset_id, asset_uri=m.asset_uri, asset_name=m.asset_name, skill=m.skill,
+        embodiment=m.embodiment, policy=m.policy, episode=m.episode, seed=m.seed, success=m.success,
+        attempts=m.attempts, considered=m.considered, candidate_id=m.candidate_id, anchor_id=m.anchor_id,
+        affordance=m.affordance, approach_side=m.approach_side, object_pose=pose_from_msg(m.object_pose),
+        grasp_pose=pose_from_msg(m.grasp_pose), ik_solution=tuple(m.ik_solution),
+        joint_names=tuple(m.joint_samples.joint_names),
+        times=tuple(duration_from_msg(p.time_from_start) for p in points),
+        joint_positions=tuple(tuple(p.positions) for p in points),
+        randomization=metrics_from_msg(m.randomization),
+        distractor_poses=tuple(pose_from_msg(p) for p in m.distractor_poses),
+        attempt_log=tuple(RolloutAttempt(candidate_id=a.candidate_id, anchor_id=a.anchor_id, outcome=a.outcome,
+                                         detail=a.detail, executed=a.executed) for a in m.attempt_log),
+        wall_time=m.wall_time, physics_steps=m.physics_steps, message=m.message)

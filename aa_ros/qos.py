@@ -14,6 +14,7 @@ BANK_TOPIC = f"{NAMESPACE}/candidate_banks"
 MARKER_TOPIC = f"{NAMESPACE}/markers"
 ANNOTATION_TOPIC = f"{NAMESPACE}/annotations"
 ROLLOUT_TOPIC = f"{NAMESPACE}/rollouts"
+COLLECT_ROLLOUTS_ACTION = f"{NAMESPACE}/collect_rollouts"
 
 # Banks are latched data: late subscribers still get the recent banks.
 BANK_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
@@ -26,6 +27,24 @@ ANNOTATION_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 MARKER_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Rollouts are the data a collection produces (one message per episode), not telemetry, so every
+# one must arrive: RELIABLE. TRANSIENT_LOCAL on purpose: a trainer, recorder or test that
+# subscribes after a collection started (or after `aa replay` published a bag) still gets the
+# episodes so far, a subscriber created just before a goal is sent cannot lose the first episodes
+# to discovery, and VOLATILE subscribers still match. The cost is the publisher's cache: up to
+# depth x message size (the joint samples dominate); the bag holds every episode regardless.
+ROLLOUT_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# What each recorded topic is published with (replay uses the same profiles).
+TOPIC_QOS = {BANK_TOPIC: BANK_QOS, MARKER_TOPIC: MARKER_QOS, ANNOTATION_TOPIC: ANNOTATION_QOS,
+             ROLLOUT_TOPIC: ROLLOUT_QOS}
+
+
+def topic_qos(topic: str) -> QoSProfile:
+    """The graph's QoS for ``topic``; latched BANK_QOS for topics the graph does not know."""
+    return TOPIC_QOS.get(topic, BANK_QOS)
 
 
 def validator_service(worker: str) -> str:

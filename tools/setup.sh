@@ -61,10 +61,12 @@ if [ "$(cat "$VENV/.aa_interfaces.built" 2>/dev/null)" != "$iface_hash" ] || \
   echo "$iface_hash" > "$VENV/.aa_interfaces.built"
 fi
 
-# --- 4. the package and its CLI
-if [ ! -x "$VENV/bin/aa" ] || ! "$VENV/bin/python" -c 'import aa_cli.main' 2>/dev/null; then
+# --- 4. the package and its CLI (again when setup.py changed: new console scripts)
+if [ ! -x "$VENV/bin/aa" ] || ! "$VENV/bin/python" -c 'import aa_cli.main' 2>/dev/null || \
+   ! cmp -s setup.py "$VENV/.setup_py.installed"; then
   log "installing annotate_anything (editable)"
   "$VENV/bin/pip" install -q --no-deps --no-build-isolation -e . 2>&1 | grep -v -i deprecat || true
+  if [ -x "$VENV/bin/aa" ]; then cp setup.py "$VENV/.setup_py.installed"; fi
 fi
 # --- 5. test assets
 "$VENV/bin/python" tools/fetch_assets.py

@@ -1,0 +1,116 @@
+"""Pure pieces of a rollout collection: which banks, part names for VQA, pruning, naming.
+
+No ROS here: the node converts messages to core types (``aa_ros.conversions``)
+and calls these.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from typing import Dict, Iterable, List, Optional, Sequence
+
+from aa_core.schema import Anchor, AffordanceRegion, Bank, Keypoint, Part
+
+
+def bank_key(bank) -> tuple:
+    """What makes two banks the same bank: (asset, anchor, skill, embodiment).
+
+    Works on :class:`aa_core.schema.Bank` and ``CandidateBank`` messages alike.
+    """
+    return (bank.asset_uri, bank.anchor_id, bank.skill, bank.embodiment)
+
+
+def latest_banks(banks: Iterable) -> list:
+    """One bank per :func:`bank_key`, the last one seen winning, in order of first appearance.
+
+    A re-annotated asset, or a bank pruned by an earlier collection, replaces
+    the bank it came from.
+    """
+    out: Dict[tuple, object] = {}
+    for b in banks:
+        out[bank_key(b)] = b
+    return list(out.values())
+
+
+def banks_for(banks: Iterable, skill: str, embodiment: str) -> list:
+    """The banks of ``skill`` for ``embodiment`` (banks are per embodiment: poses are its ee_link's)."""
+    return [b for b in banks if b.skill == skill and b.embodiment == embodiment]
+
+
+def part_names(anchors: Sequence[Anchor], parts: Sequence[Part], regions: Sequence[AffordanceRegion],
+               keypoints: Sequence[Keypoint]) -> Dict[str, str]:
+    """anchor_id -> name of the part it lies on, for VQA questions.
+
+    Part anchors are named by their part's label; affordance-region and
+    keypoint anchors by the part their region or keypoint belongs to (ids as
+    :func:`aa_core.grounding.make_anchors` builds them: ``<prefix>/region/<region_id>``,
+    ``<prefix>/keypoint/<keypoint_id>``). Anchors on no known part are left
+    out; :func:`complete_part_names` falls back to the anchor id.
+    """
+    label = {p.part_id: p.label for p in parts}
+    region_part = {r.region_id: r.part_id for r in regions}
+    keypoint_part = {k.keypoint_id: k.part_id for k in keypoints}
+    out: Dict[str, str] = {}
+    for a in anchors:
+        if a.kind == "part":
+            out[a.anchor_id] = a.label
+            continue
+        tail = a.anchor_id.rsplit("/", 1)[-1]
+        part_id = None
+        if a.kind == "affordance_region":
+            part_id = region_part.get(tail)
+        elif a.kind == "keypoint":
+            part_id = keypoint_part.get(tail)
+        if part_id in label:
+            out[a.anchor_id] = label[part_id]
+    return out
+
+
+def complete_part_names(names: Dict[str, str], anchor_ids: Iterable[str]) -> Dict[str, str]:
+    """``names`` plus every id of ``anchor_ids`` it lacks, named by itself."""
+    out = dict(names)
+    for a in anchor_ids:
+        if a:
+            out.setdefault(a, a)
+    return out
+
+
+def prune_bank(bank: Bank, dropped: Iterable[str], note: str) -> Optional[Bank]:
+    """``bank`` without the candidates in ``dropped``, or None if it holds none of them.
+
+    The retained count follows the candidates (retained = len(candidates) is
+    an invariant of every bank); ``rollout_dropped`` is added to the metrics
+    and ``note`` to the notes, so a reader sees the bank was pruned by execution.
+    """
+    gone = set(dropped)
+    kept = tuple(c for c in bank.candidates if c.candidate_id not in gone)
+    n = len(bank.candidates) - len(kept)
+    if n == 0:
+        return None
+    metrics = tuple((k, v) for k, v in bank.metrics if k != "rollout_dropped") + (("rollout_dropped", float(n)),)
+    return dataclasses.replace(bank, candidates=kept, funnel=dataclasses.replace(bank.funnel, retained=len(kept)),
+                               notes=bank.notes + (note,), metrics=metrics)
+
+
+def bag_name(asset_name: str, seed: int, stamp: str) -> str:
+    """``<asset name>-rollouts-seed<seed>-<stamp>``, the asset name made safe for a path."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]", "_", asset_name)[:64] or "asset"
+    return f"{safe}-rollouts-seed{seed}-{stamp}"
+
+
+def vqa_lines(pairs: Sequence[dict], collection_id: str, rollout) -> List[str]:
+    """JSON lines of one rollout's VQA pairs, each tagged with where it came from.
+
+    The pair's own keys win; ``collection_id``, ``policy``, ``episode`` and
+    ``seed`` are added when the pair does not carry them.
+    """
+    out = []
+    for pair in pairs:
+        row = dict(pair)
+        for k, v in (("collection_id", collection_id), ("policy", rollout.policy),
+                     ("episode", int(rollout.episode)), ("seed", int(rollout.seed))):
+            row.setdefault(k, v)
+        out.append(json.dumps(row, ensure_ascii=False, sort_keys=False))
+    return out
+

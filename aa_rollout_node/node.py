@@ -1,0 +1,410 @@
+"""aa_rollout_node: full-robot execution of ranked bank candidates.
+
+Hosts /aa/collect_rollouts (action). Keeps the latest banks (/aa/candidate_banks)
+and annotation (/aa/annotations) per asset, runs randomised episodes on a pool
+of PyBullet worker processes (:mod:`aa_rollout_node.workers`), publishes every
+rollout on /aa/rollouts as it arrives, records banks, rollouts and the pruned
+banks into an mcap bag, writes VQA pairs next to it and answers with the
+collection metrics.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import pathlib
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+
+from aa_core.asset_loading import load_asset
+from aa_core.embodiment import CONFIG_DIR, load_embodiment
+from aa_core.errors import AnnotateError, ConfigError
+from aa_core.schema import SKILLS
+from aa_interfaces.action import CollectRollouts
+from aa_interfaces.msg import AssetAnnotation, CandidateBank, Rollout
+from aa_ros import qos
+from aa_ros.bag import BagWriter, read_messages
+from aa_ros.conversions import (anchor_from_msg, bank_from_msg, bank_msg, keypoint_from_msg, metrics_msg,
+                                part_from_msg, region_from_msg, rollout_msg)
+from aa_ros.spin import run_node
+
+from .collection import (bag_name, bank_key, banks_for, complete_part_names, latest_banks, part_names,
+                         prune_bank, vqa_lines)
+from .workers import RolloutPool, episode_jobs
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    config_dir: pathlib.Path
+    output_dir: pathlib.Path
+    default_embodiment: str
+    rollout_workers: int
+    max_episodes: int
+    vqa: bool
+    episode_timeout: float
+    worker_start_timeout: float
+    bank_wait: float
+    prestart_workers: bool
+
+
+class Cancelled(Exception):
+    """The client cancelled the goal."""
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """A checked goal: everything a collection needs, decided before any work."""
+
+    asset: object
+    skill: str
+    emb: object
+    bank_msgs: tuple          # CandidateBank messages used, as received / read
+    banks: tuple              # the same as aa_core Banks
+    candidates: tuple         # ranked, best first
+    names: Dict[str, str]     # anchor_id -> part name for VQA
+    episodes: int
+    seed: int
+    baseline: bool
+
+
+def _uri_key(uri: str) -> str:
+    """Comparable form of an asset URI: paths (and file:// URIs) resolved, other URIs as given.
+
+    The coordinator stamps banks with the resolved path (``Asset.uri``).
+    """
+    if uri.startswith("file://"):
+        uri = uri[len("file://"):]
+    if "://" in uri or not uri:
+        return uri
+    return os.path.realpath(os.path.expanduser(uri))
+
+
+def _rollout_core():
+    """The rollout core, imported when first needed so the node runs (and says why) without it."""
+    try:
+        from aa_core import rollout, rollout_metrics
+    except ImportError as exc:
+        raise ConfigError(f"the rollout core is not available: {exc}") from exc
+    return rollout, rollout_metrics
+
+
+class RolloutNode(Node):
+    def __init__(self):
+        super().__init__("aa_rollout_node")
+        self.cfg = self._read_parameters()
+        self._group = ReentrantCallbackGroup()
+        self._core_log = logging.getLogger("aa_rollout_node")
+        self._lock = threading.Lock()     # guards the two maps below
+        self._banks: Dict[str, Dict[tuple, CandidateBank]] = {}
+        self._annotations: Dict[str, AssetAnnotation] = {}
+        self._busy = threading.Lock()     # one collection at a time: the workers are shared
+        self._pool: Optional[RolloutPool] = None
+        self._rollout_pub = self.create_publisher(Rollout, qos.ROLLOUT_TOPIC, qos.ROLLOUT_QOS)
+        self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
+        self.create_subscription(CandidateBank, qos.BANK_TOPIC, self._on_bank, qos.BANK_QOS,
+                                 callback_group=self._group)
+        self.create_subscription(AssetAnnotation, qos.ANNOTATION_TOPIC, self._on_annotation,
+                                 qos.ANNOTATION_QOS, callback_group=self._group)
+        self._action = ActionServer(self, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION, self._on_goal,
+                                    goal_callback=lambda _: GoalResponse.ACCEPT,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=self._group)
+        if self.cfg.prestart_workers:
+            # only launches the processes; the first goal waits for them to be ready
+            self._pool_for(self.cfg.default_embodiment)
+        self.get_logger().info(f"ready; {self.cfg.rollout_workers} rollout workers, bags go to "
+                               f"{self.cfg.output_dir}")
+
+    def _read_parameters(self) -> RolloutConfig:
+        def p(name, default, description):
+            return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+        cfg = RolloutConfig(
+            config_dir=pathlib.Path(p("config_dir", str(CONFIG_DIR), "folder holding embodiments/")),
+            output_dir=pathlib.Path(p("output_dir", "annotations", "rollout bags are written under this folder")),
+            default_embodiment=p("default_embodiment", "franka_panda", "embodiment when a goal gives none"),
+            rollout_workers=p("rollout_workers", 2, "worker processes, one PyBullet world each"),
+            max_episodes=p("max_episodes", 10000, "goals asking for more episodes per policy are refused"),
+            vqa=p("vqa", True, "write VQA pairs (JSON lines) next to each rollout bag"),
+            episode_timeout=p("episode_timeout", 600.0,
+                              "s an episode may take before its worker is killed and the episode failed"),
+            worker_start_timeout=p("worker_start_timeout", 180.0, "s a worker may take to start"),
+            bank_wait=p("bank_wait", 5.0,
+                        "s an asset_uri goal waits for that asset's banks to arrive on the bank topic"),
+            prestart_workers=p("prestart_workers", False,
+                               "start the workers with the node instead of at the first goal"),
+        )
+        if cfg.rollout_workers < 1 or cfg.max_episodes < 1:
+            raise ConfigError("rollout_workers and max_episodes must be >= 1")
+        if min(cfg.episode_timeout, cfg.worker_start_timeout) <= 0 or cfg.bank_wait < 0:
+            raise ConfigError("episode_timeout and worker_start_timeout must be > 0, bank_wait >= 0")
+        return cfg
+
+    # ------------------------------------------------------------ topics
+
+    def _on_bank(self, msg: CandidateBank) -> None:
+        with self._lock:
+            self._banks.setdefault(_uri_key(msg.asset_uri), {})[bank_key(msg)] = msg
+
+    def _on_annotation(self, msg: AssetAnnotation) -> None:
+        with self._lock:
+            self._annotations[_uri_key(msg.asset_uri)] = msg
+
+    # ------------------------------------------------------------ action
+
+    def _on_goal(self, goal_handle):
+        def feedback(**fields):
+            goal_handle.publish_feedback(CollectRollouts.Feedback(**fields))
+
+        result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _run(self, goal, feedback, cancelled) -> CollectRollouts.Result:
+        result = CollectRollouts.Result()
+        if not self._busy.acquire(blocking=False):
+            result.success, result.message = False, "busy: a rollout collection is already running"
+            return result
+        try:
+            plan = self._check_goal(goal, cancelled)
+            self._collect(plan, result, feedback, cancelled)
+        except Cancelled:
+            result.success, result.message = False, "cancelled"
+        except AnnotateError as exc:
+            result.success, result.message = False, str(exc)
+        except Exception as exc:  # a bug: answer the client instead of leaving it hanging
+            self.get_logger().error(f"internal error: {traceback.format_exc()}")
+            result.success, result.message = False, f"internal error: {type(exc).__name__}: {exc}"
+        finally:
+            self._busy.release()
+        if not result.success:
+            self.get_logger().warning(f"goal {goal.bag_path or goal.asset_uri or '(no bag, no asset)'}: "
+                                      f"{result.message}")
+        return result
+
+    # ------------------------------------------------------------ checking a goal
+
+    def _check_goal(self, goal, cancelled) -> _Plan:
+        """Everything that can be wrong with a goal, found before any episode runs."""
+        if bool(goal.bag_path) == bool(goal.asset_uri):
+            raise ConfigError("give exactly one of bag_path and asset_uri"
+                              + (" (both were given)" if goal.bag_path else ""))
+        if not 1 <= goal.episodes <= self.cfg.max_episodes:
+            raise ConfigError(f"episodes must be in 1..{self.cfg.max_episodes}, got {goal.episodes}")
+        skill = goal.skill or "grasp"
+        if skill not in SKILLS:
+            raise ConfigError(f"unknown skill {skill!r}; skills are {', '.join(SKILLS)}")
+        emb = load_embodiment(goal.embodiment or self.cfg.default_embodiment, self.cfg.config_dir)
+        if emb.arm is None or emb.execution is None:
+            raise ConfigError(f"embodiment {emb.name!r} has no arm: block ({emb.source}); "
+                              "it cannot run rollouts")
+        rollout, _ = _rollout_core()
+        if goal.bag_path:
+            source, bank_msgs, annotation = self._banks_from_bag(goal.bag_path)
+        else:
+            source = goal.asset_uri
+            bank_msgs, annotation = self._banks_from_topic(goal.asset_uri, cancelled)
+        uris = sorted({m.asset_uri for m in bank_msgs})
+        if len(uris) > 1:
+            raise ConfigError(f"{source} holds banks of several assets ({', '.join(uris)}); give one")
+        chosen = banks_for(bank_msgs, skill, emb.name)
+        if not chosen:
+            have = sorted({(m.skill, m.embodiment) for m in bank_msgs})
+            raise ConfigError(f"{source}: no {skill} banks for embodiment {emb.name} (banks present: "
+                              + ", ".join(f"{s}/{e}" for s, e in have) + ")")
+        banks = tuple(bank_from_msg(m) for m in chosen)
+        candidates = tuple(rollout.ranked_candidates(banks, skill))
+        if not candidates:
+            raise ConfigError(f"{source}: the {skill} banks hold no candidates")
+        asset = load_asset(uris[0], logger=self._core_log)
+        names = {}
+        if annotation is not None:
+            names = part_names([anchor_from_msg(a) for a in annotation.anchors],
+                               [part_from_msg(p) for p in annotation.parts],
+                               [region_from_msg(r) for r in annotation.regions],
+                               [keypoint_from_msg(k) for k in annotation.keypoints])
+        names = complete_part_names(names, (c.anchor_id for c in candidates))
+        return _Plan(asset=asset, skill=skill, emb=emb, bank_msgs=tuple(chosen), banks=banks,
+                     candidates=candidates, names=names, episodes=int(goal.episodes), seed=int(goal.seed),
+                     baseline=bool(goal.baseline))
+
+    def _banks_from_bag(self, bag_path: str):
+        path = pathlib.Path(bag_path).expanduser()
+        if not path.exists():
+            raise ConfigError(f"no such bag: {bag_path}")
+        banks, annotations = [], []
+        try:
+            for topic, _, _, msg in read_messages(path, topics=(qos.BANK_TOPIC, qos.ANNOTATION_TOPIC)):
+                (banks if topic == qos.BANK_TOPIC else annotations).append(msg)
+        except Exception as exc:  # mcap, yaml and deserialisation errors all mean: not a usable bag
+            raise ConfigError(f"cannot read bag {bag_path}: {type(exc).__name__}: {exc}") from exc
+        if not banks:
+            raise ConfigError(f"bag {bag_path} holds no banks on {qos.BANK_TOPIC}")
+        # later banks (e.g. pruned by an earlier collection) replace the ones they came from
+        banks = latest_banks(banks)
+        annotation = annotations[-1] if annotations else None
+        if annotation is None:
+            with self._lock:
+                annotation = self._annotations.get(_uri_key(banks[0].asset_uri))
+        return bag_path, banks, annotation
+
+    def _banks_from_topic(self, asset_uri: str, cancelled):
+        key = _uri_key(asset_uri)
+        # The coordinator publishes the banks just before it answers its client, so a client that
+        # goes straight on to ask for rollouts may be a moment ahead of the bank topic.
+        deadline = time.monotonic() + self.cfg.bank_wait
+        while True:
+            with self._lock:
+                banks = list(self._banks.get(key, {}).values())
+                annotation = self._annotations.get(key)
+            if banks or time.monotonic() >= deadline:
+                break
+            if cancelled():
+                raise Cancelled()
+            time.sleep(0.1)
+        if not banks:
+            raise ConfigError(f"no banks received on {qos.BANK_TOPIC} for {asset_uri}; annotate it first "
+                              "(aa annotate, /aa/annotate) or give bag_path")
+        return banks, annotation
+
+    # ------------------------------------------------------------ running a collection
+
+    def _pool_for(self, embodiment: str) -> RolloutPool:
+        """The worker pool for ``embodiment``, replacing a pool built for another one."""
+        if self._pool is not None and (self._pool.embodiment != embodiment or self._pool.closed):
+            self._pool.close()
+            self._pool = None
+        if self._pool is None:
+            self._pool = RolloutPool(embodiment, self.cfg.config_dir, self.cfg.rollout_workers,
+                                     logger=self._core_log, start_timeout=self.cfg.worker_start_timeout,
+                                     episode_timeout=self.cfg.episode_timeout).start()
+        return self._pool
+
+    def _collect(self, plan: _Plan, result, feedback, cancelled) -> None:
+        _, metrics_core = _rollout_core()
+        t_start = time.monotonic()
+        bag_path = self._bag_path(plan.asset.name, plan.seed)
+        collection_id = bag_path.name
+        pool = self._pool_for(plan.emb.name)
+        tracker = metrics_core.DropTracker(plan.emb.execution.drop_after)
+        policies = ["bank"] + (["baseline"] if plan.baseline else [])
+        total = plan.episodes * len(policies)
+        done, errors = 0, []
+        per_policy: Dict[str, tuple] = {}
+        vqa_path = bag_path / f"{bag_path.name}-vqa.jsonl" if self.cfg.vqa else None
+        self.get_logger().info(f"{plan.asset.name}: {plan.episodes} episodes x {', '.join(policies)}, "
+                               f"{len(plan.candidates)} {plan.skill} candidates, bag {bag_path}")
+        # workers first: a pool that cannot start fails the goal before a bag exists
+        pool.wait_ready(cancelled)
+        if cancelled():
+            raise Cancelled()
+        # from here on the bag exists, also for a goal cancelled half-way
+        result.bag_path = str(bag_path)
+        result.vqa_path = str(vqa_path) if vqa_path else ""
+        with BagWriter(bag_path) as bag, (open(vqa_path, "w", encoding="utf-8") if vqa_path
+                                          else contextlib.nullcontext()) as vqa:
+            for m in plan.bank_msgs:
+                bag.write(qos.BANK_TOPIC, m, offered_qos_profiles=qos.BANK_QOS)
+            for policy in policies:
+                t_policy = time.monotonic()
+                rollouts: List = []
+                successes = 0
+                candidates = plan.candidates if policy == "bank" else ()
+                jobs = episode_jobs(policy, plan.episodes, plan.seed)
+                for res in pool.run(plan.asset, candidates, jobs, dropped=lambda: tracker.dropped,
+                                    cancelled=cancelled):
+                    done += 1
+                    if res.ok:
+                        r = res.rollout
+                        rollouts.append(r)
+                        successes += bool(r.success)
+                        self._record(bag, vqa, r, collection_id, plan.names, metrics_core)
+                        if policy == "bank":
+                            newly = tracker.record(r)
+                            if newly:
+                                self.get_logger().info(f"dropped after failed executions: {', '.join(newly)}")
+                    else:
+                        errors.append(f"{policy} episode {res.job.episode}: {res.error}")
+                        self.get_logger().error(errors[-1])
+                    feedback(episodes_done=done, episodes_total=total, successes=successes, policy=policy,
+                             fraction=float(done) / total)
+                if cancelled():
+                    raise Cancelled()
+                per_policy[policy] = (rollouts, time.monotonic() - t_policy)
+                if policy == "bank":
+                    self._write_pruned(bag, plan, tracker.dropped, collection_id)
+        bank_rollouts, bank_wall = per_policy["bank"]
+        result.metrics = metrics_msg(metrics_core.collection_metrics(bank_rollouts, bank_wall).items())
+        if "baseline" in per_policy:
+            base_rollouts, base_wall = per_policy["baseline"]
+            result.baseline_metrics = metrics_msg(
+                metrics_core.collection_metrics(base_rollouts, base_wall).items())
+        result.dropped_candidates = sorted(tracker.dropped)
+        result.episodes = len(bank_rollouts)
+        summary = "; ".join(f"{policy} {sum(r.success for r in rs)}/{len(rs)} succeeded"
+                            for policy, (rs, _) in per_policy.items())
+        result.success = not errors
+        result.message = (f"{plan.asset.name}: {summary}; {len(tracker.dropped)} candidates dropped "
+                          f"({time.monotonic() - t_start:.1f} s)")
+        if errors:
+            result.message += f"; {len(errors)} episode(s) failed: " + "; ".join(errors[:5])
+        self.get_logger().info(result.message)
+
+    def _record(self, bag, vqa, r, collection_id, names, metrics_core) -> None:
+        """Publish one rollout, record it and write its VQA pairs."""
+        now = self.get_clock().now()
+        m = rollout_msg(r, now.to_msg(), collection_id=collection_id)
+        self._rollout_pub.publish(m)
+        bag.write(qos.ROLLOUT_TOPIC, m, now, offered_qos_profiles=qos.ROLLOUT_QOS)
+        if vqa is not None:
+            lines = vqa_lines(metrics_core.vqa_pairs(r, names), collection_id, r)
+            vqa.write("".join(line + "\n" for line in lines))
+            vqa.flush()  # a collection cut short keeps the pairs of its finished episodes
+
+    def _write_pruned(self, bag, plan: _Plan, dropped, collection_id) -> None:
+        """Banks without the candidates execution dropped: recorded and published (latched)."""
+        if not dropped:
+            return
+        note = (f"pruned by rollout collection {collection_id}: candidates that failed "
+                f"{plan.emb.execution.drop_after} executions without a success were removed")
+        stamp = self.get_clock().now()
+        for b in plan.banks:
+            pruned = prune_bank(b, dropped, note)
+            if pruned is None:
+                continue
+            m = bank_msg(pruned, stamp.to_msg())
+            self._bank_pub.publish(m)
+            bag.write(qos.BANK_TOPIC, m, stamp, offered_qos_profiles=qos.BANK_QOS)
+
+    def _bag_path(self, asset_name: str, seed: int) -> pathlib.Path:
+        base = self.cfg.output_dir.resolve() / bag_name(asset_name, seed, time.strftime("%Y%m%d-%H%M%S"))
+        path, k = base, 1
+        while path.exists():
+            path, k = base.with_name(f"{base.name}-{k}"), k + 1
+        return path
+
+    def destroy_node(self):
+        if self._pool is not None:
+            self._pool.close()
+        super().destroy_node()
+
+
+def main(args=None):
+    run_node(RolloutNode, threads=4, args=args)
+
+
+if __name__ == "__main__":
+    main()

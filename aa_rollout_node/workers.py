@@ -1,0 +1,445 @@
+"""A pool of rollout worker processes, pure of ROS.
+
+Each worker is a process of the ``spawn`` multiprocessing context holding one
+:class:`aa_core.rollout.EpisodeRunner` (one PyBullet world) for the pool's
+embodiment, created once and reused for every episode sent to it. Processes,
+because PyBullet scales by processes (DESIGN.md 6.5); ``spawn``, because a
+forked copy of a process running rclpy and DDS threads is not safe to use.
+
+Dispatch is asynchronous: :meth:`RolloutPool.run` keeps at most one episode in
+flight per worker and yields each :class:`EpisodeResult` as it arrives, so the
+caller can publish, record and update its drop tracker while the other workers
+keep simulating. Every episode is sent with the ``dropped`` set current at the
+moment it is dispatched.
+
+A worker that dies (a PyBullet segfault, a kill) or overruns ``episode_timeout``
+turns into an error result for the episode it held; the run goes on with the
+remaining workers and dead ones are replaced at the next :meth:`RolloutPool.run`.
+Re-dispatching the lost episode is left to a later version: the contract
+here is that the pool never hangs and never loses an episode silently.
+
+Wire protocol, over one duplex pipe per worker::
+
+    parent -> worker   ("setup", key, asset, candidates)
+                       ("episode", key, job, dropped)
+                       None                                 (exit)
+    worker -> parent   ("ready", pid) | ("failed", message)    once, at start
+                       ("result", key, job, rollout, error)    per episode
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import pathlib
+import signal
+import time
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import wait as wait_connections
+from typing import Callable, Collection, Dict, Iterator, List, Optional, Sequence
+
+from aa_core.errors import AnnotateError
+from aa_core.rollout_types import POLICIES, Rollout
+
+_POLL = 0.2          # s between checks of cancel, timeouts and worker liveness
+_STOP_GRACE = 5.0    # s a worker gets to exit on its own before it is terminated
+
+
+class PoolError(AnnotateError):
+    """The pool could not start or has no worker left."""
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run: ``policy`` on the scene drawn from ``seed``."""
+
+    policy: str
+    episode: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """What came back for a job: a rollout, or an error message (never both)."""
+
+    job: EpisodeJob
+    rollout: Optional[Rollout] = None
+    error: str = ""
+    worker: int = -1
+
+    @property
+    def ok(self) -> bool:
+        return self.rollout is not None
+
+
+def episode_jobs(policy: str, episodes: int, seed: int) -> List[EpisodeJob]:
+    """Episodes ``0 .. episodes - 1`` of ``policy``, episode ``k`` on seed ``seed + k``.
+
+    The same ``(episodes, seed)`` gives every policy the same scenes.
+    """
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; policies are {', '.join(POLICIES)}")
+    return [EpisodeJob(policy, k, seed + k) for k in range(episodes)]
+
+
+# ---------------------------------------------------------------- worker side
+
+DEFAULT_RUNNER = "aa_core.rollout:EpisodeRunner"
+
+
+def _import_runner(path: str):
+    """The class ``module:Name`` names (spawned processes get a name, not a class)."""
+    import importlib
+
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _tie_to_parent() -> None:
+    """Worker-side: leave Ctrl-C to the parent, which stops its workers itself.
+
+    A parent that dies outright closes its pipe ends, and a worker reading EOF
+    (or failing to send a result) exits. PR_SET_PDEATHSIG is not used: it
+    fires when the parent *thread* that started the worker ends, and the
+    node starts workers from executor threads.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _worker_main(index: int, embodiment: str, config_dir: str, runner_path: str, conn) -> None:
+    """Body of a worker process: build one runner, then serve episodes until told to stop."""
+    _tie_to_parent()
+    logging.basicConfig(level=logging.INFO,
+                        format=f"[rollout worker {index}] %(levelname)s %(name)s: %(message)s")
+    log = logging.getLogger(f"aa_rollout_worker_{index}")
+    try:
+        from aa_core.embodiment import load_embodiment
+
+        runner_class = _import_runner(runner_path)
+        emb = load_embodiment(embodiment, pathlib.Path(config_dir))
+
+        def make_runner():
+            return runner_class(emb, logger=log)
+
+        runner = make_runner()
+    except Exception as exc:  # reported to the parent, which fails the goal with it
+        conn.send(("failed", f"rollout worker {index} could not start: {type(exc).__name__}: {exc}"))
+        conn.close()
+        return
+    conn.send(("ready", os.getpid()))
+    collections: Dict[int, tuple] = {}
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except EOFError:  # the parent went away
+                break
+            if msg is None:
+                break
+            if msg[0] == "setup":
+                _, key, asset, candidates = msg
+                collections = {key: (asset, candidates)}  # only the current collection is kept
+                continue
+            _, key, job, dropped = msg
+            rollout, error, broken = None, "", False
+            try:
+                asset, candidates = collections[key]
+                rollout = runner.run(asset, candidates if job.policy == "bank" else [], job.policy,
+                                     job.episode, job.seed, dropped=frozenset(dropped))
+            except AnnotateError as exc:
+                error = str(exc)
+            except Exception as exc:  # a bug in the episode
+                error = f"internal error: {type(exc).__name__}: {exc}"
+                log.error("episode %s/%d failed:\n%s", job.policy, job.episode, traceback.format_exc())
+                broken = True
+            conn.send(("result", key, job, rollout, error))
+            if broken:  # rebuild the world so the next episode starts clean
+                runner.close()
+                runner = None
+                runner = make_runner()  # if this fails too, the worker exits and the pool reports it
+    finally:
+        if runner is not None:
+            runner.close()
+        conn.close()
+
+
+# ---------------------------------------------------------------- parent side
+
+@dataclass
+class _Worker:
+    index: int
+    process: "mp.process.BaseProcess"
+    conn: "mp.connection.Connection"
+    ready: bool = False
+    key: Optional[int] = None        # the collection this worker has been set up with
+    job: Optional[EpisodeJob] = None
+    job_key: Optional[int] = None    # the run the in-flight job belongs to (stale after a cancel)
+    started: float = 0.0             # monotonic time the in-flight job was sent
+
+
+class RolloutPool:
+    """``workers`` rollout processes for one embodiment.
+
+    Parameters
+    ----------
+    embodiment : str
+        Name under ``config_dir/embodiments``; every worker builds its runner for it.
+    config_dir : path-like
+    workers : int
+        Processes (>= 1).
+    logger : logging.Logger, optional
+    start_timeout : float, optional
+        s a worker may take to import and build its runner.
+    episode_timeout : float, optional
+        s an episode may run before its worker is killed and the episode
+        reported as an error.
+    runner : str, optional
+        ``module:Class`` of the episode runner each worker builds (the
+        :class:`aa_core.rollout.EpisodeRunner` contract); tests swap in fakes.
+
+    Notes
+    -----
+    :meth:`start` only launches the processes; the first :meth:`run` waits for
+    them to be ready, so a pool started when the node starts is warm by the
+    time the first goal arrives. Not thread-safe: one :meth:`run` at a time.
+    """
+
+    def __init__(self, embodiment: str, config_dir, workers: int, logger: Optional[logging.Logger] = None,
+                 start_timeout: float = 180.0, episode_timeout: float = 600.0, runner: str = DEFAULT_RUNNER):
+        if workers < 1:
+            raise PoolError(f"rollout_workers must be >= 1, got {workers}")
+        self.embodiment = embodiment
+        self.config_dir = str(config_dir)
+        self.size = workers
+        self.start_timeout = start_timeout
+        self.episode_timeout = episode_timeout
+        self.runner = runner
+        self._log = logger or logging.getLogger(__name__)
+        self._ctx = mp.get_context("spawn")
+        self._workers: List[Optional[_Worker]] = [None] * workers
+        self._run_key = 0
+        self._closed = False
+
+    # -- lifecycle
+
+    def start(self) -> "RolloutPool":
+        """Launch a process for every empty or dead slot (does not wait for them)."""
+        if self._closed:
+            raise PoolError("the rollout pool is closed")
+        for i, w in enumerate(self._workers):
+            if w is not None and w.process.is_alive():
+                continue
+            if w is not None:
+                self._reap(w)
+            parent, child = self._ctx.Pipe(duplex=True)
+            proc = self._ctx.Process(target=_worker_main,
+                                     args=(i, self.embodiment, self.config_dir, self.runner, child),
+                                     name=f"aa_rollout_worker_{i}", daemon=True)
+            proc.start()
+            child.close()  # the parent keeps only its end, so a dead worker reads as EOF
+            self._workers[i] = _Worker(i, proc, parent)
+        return self
+
+    def close(self) -> None:
+        """Stop every worker (politely, then by signal). Idempotent."""
+        self._closed = True
+        workers = [w for w in self._workers if w is not None]
+        for w in workers:
+            try:
+                w.conn.send(None)
+            except (OSError, ValueError):
+                pass
+        deadline = time.monotonic() + _STOP_GRACE
+        for w in workers:
+            w.process.join(max(0.0, deadline - time.monotonic()))
+            self._reap(w)
+        self._workers = [None] * self.size
+
+    def __enter__(self) -> "RolloutPool":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def wait_ready(self, cancelled: Callable[[], bool] = lambda: False) -> None:
+        """Start missing workers and wait until every worker has built its runner.
+
+        Raises
+        ------
+        PoolError
+            A worker failed to start (its message says why) or took longer
+            than ``start_timeout``; the pool is closed then.
+        """
+        self.start()
+        self._wait_ready(cancelled)
+
+    @property
+    def pids(self) -> List[int]:
+        """Process ids of the live workers (for tests and logs)."""
+        return [w.process.pid for w in self._workers if w is not None and w.process.is_alive()]
+
+    def _reap(self, w: _Worker) -> None:
+        if w.process.is_alive():
+            w.process.terminate()
+            w.process.join(2.0)
+        if w.process.is_alive():
+            w.process.kill()
+            w.process.join(2.0)
+        w.conn.close()
+
+    def _wait_ready(self, cancelled: Callable[[], bool]) -> None:
+        deadline = time.monotonic() + self.start_timeout
+        while True:
+            pending = [w for w in self._workers if w is not None and not w.ready]
+            if not pending:
+                return
+            if time.monotonic() > deadline:
+                self.close()
+                raise PoolError(f"{len(pending)} rollout worker(s) not ready after {self.start_timeout:.0f} s")
+            if cancelled():
+                return
+            for ready in wait_connections([w.conn for w in pending] + [w.process.sentinel for w in pending],
+                                          timeout=_POLL):
+                w = next((w for w in pending if ready in (w.conn, w.process.sentinel)), None)
+                if w is None or w.ready:
+                    continue
+                msg = self._recv(w)
+                if msg == ():
+                    continue
+                if msg is None:
+                    w.process.join(2.0)
+                    code = w.process.exitcode
+                    self.close()
+                    raise PoolError(f"rollout worker {w.index} exited during start-up (exit code {code})")
+                if msg[0] == "failed":
+                    self.close()
+                    raise PoolError(msg[1])
+                w.ready = True
+
+    @staticmethod
+    def _recv(w: _Worker):
+        """The next message of ``w``, or None when it died without sending one."""
+        try:
+            if w.conn.poll():
+                return w.conn.recv()
+        except (EOFError, OSError):
+            return None
+        if not w.process.is_alive():
+            return None
+        return ()  # woke up for nothing (sentinel raced the pipe); caller treats as "no news"
+
+    # -- running
+
+    def run(self, asset, candidates: Sequence, jobs: Sequence[EpisodeJob],
+            dropped: Callable[[], Collection[str]] = frozenset,
+            cancelled: Callable[[], bool] = lambda: False) -> Iterator[EpisodeResult]:
+        """Run ``jobs`` on the workers; yield one result per job, in completion order.
+
+        Parameters
+        ----------
+        asset : aa_core.schema.Asset
+        candidates : sequence of aa_core.schema.Candidate
+            Ranked, best first; sent once per worker. Baseline jobs get none.
+        jobs : sequence of EpisodeJob
+        dropped : callable returning a collection of str
+            Called at each dispatch; the candidate ids that episode must skip.
+        cancelled : callable returning bool
+            Polled between events; once true, nothing more is dispatched and
+            the iterator ends without waiting for episodes in flight (their
+            results are discarded when they arrive).
+
+        Yields
+        ------
+        EpisodeResult
+            Exactly one per job unless cancelled (or the pool was closed).
+
+        Raises
+        ------
+        PoolError
+            A worker could not start.
+        """
+        self.wait_ready(cancelled)
+        self._run_key += 1
+        key = self._run_key
+        queue = list(jobs)
+        live = [w for w in self._workers if w is not None]
+        while (queue or any(w.job_key == key for w in live)) and not self._closed:
+            if cancelled():
+                return
+            live = [w for w in self._workers if w is not None]
+            for w in live:
+                if queue and w.job is None and w.process.is_alive():
+                    failure = self._dispatch(w, key, asset, candidates, queue[0], dropped)
+                    job = queue.pop(0)
+                    if failure:
+                        yield EpisodeResult(job, error=failure, worker=w.index)
+            busy = [w for w in live if w.job is not None]
+            if not busy:
+                if queue:  # every worker is dead: say so for each episode left, never wait
+                    for job in queue:
+                        yield EpisodeResult(job, error="no rollout worker left (all died)")
+                    queue.clear()
+                continue
+            try:
+                ready = set(wait_connections([w.conn for w in busy] + [w.process.sentinel for w in busy],
+                                             timeout=_POLL))
+            except (OSError, ValueError):  # close() from another thread (node shutdown) closed the pipes
+                if self._closed:
+                    return
+                raise
+            for w in busy:
+                if w.conn in ready or w.process.sentinel in ready:
+                    result, job_key = self._collect(w)
+                    if result is not None and job_key == key:
+                        yield result
+                elif time.monotonic() - w.started > self.episode_timeout:
+                    job, job_key = w.job, w.job_key
+                    self._log.error("rollout worker %d: episode %s/%d ran over %.0f s; killing it",
+                                    w.index, job.policy, job.episode, self.episode_timeout)
+                    self._reap(w)
+                    w.job = w.job_key = None
+                    if job_key == key:
+                        yield EpisodeResult(job, error=f"episode {job.episode} ({job.policy}) ran over "
+                                                       f"{self.episode_timeout:.0f} s; its worker was killed",
+                                            worker=w.index)
+
+    def _dispatch(self, w: _Worker, key: int, asset, candidates, job: EpisodeJob,
+                  dropped: Callable[[], Collection[str]]) -> str:
+        """Send ``job`` to idle worker ``w``; an error message if the pipe is broken, else ""."""
+        try:
+            if w.key != key:
+                w.conn.send(("setup", key, asset, list(candidates)))
+                w.key = key
+            w.conn.send(("episode", key, job, tuple(sorted(dropped()))))
+        except (OSError, ValueError) as exc:
+            self._log.error("rollout worker %d: cannot send episode %d: %s", w.index, job.episode, exc)
+            self._reap(w)
+            return f"rollout worker {w.index} died before episode {job.episode} ({job.policy}) started"
+        w.job, w.job_key, w.started = job, key, time.monotonic()
+        return ""
+
+    def _collect(self, w: _Worker):
+        """What woke ``w`` up: ``(result, run key of its job)``; result None when nothing arrived yet.
+
+        A worker that died holding a job gives an error result for that job.
+        """
+        msg = self._recv(w)
+        if msg == ():
+            return None, None
+        job, job_key = w.job, w.job_key
+        w.job = w.job_key = None
+        if msg is None:
+            w.process.join(2.0)  # its pipe can read EOF a moment before the exit status exists
+            code = w.process.exitcode
+            self._log.error("rollout worker %d died (exit code %s) during episode %s/%d",
+                            w.index, code, job.policy, job.episode)
+            self._reap(w)
+            return EpisodeResult(job, error=f"rollout worker {w.index} died (exit code {code}) during "
+                                            f"episode {job.episode} ({job.policy})", worker=w.index), job_key
+        _, _, done_job, rollout, error = msg
+        return EpisodeResult(done_job, rollout=rollout, error=error, worker=w.index), job_key

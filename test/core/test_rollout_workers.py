@@ -1,0 +1,137 @@
+"""The rollout worker pool's plumbing, with fake episode runners (test/rollout_fakes.py).
+
+Real processes of the spawn context; what is faked is only the episode itself,
+so dispatch, death, timeouts, cancel and shutdown are the pool's own.
+"""
+import os
+import time
+
+import pytest
+
+import rollout_fakes as fakes
+from aa_core.schema import Candidate
+from aa_rollout_node.workers import EpisodeJob, PoolError, RolloutPool, episode_jobs
+
+FAKE = "rollout_fakes:FakeRunner"
+
+
+@pytest.fixture
+def candidates():
+    return [Candidate(candidate_id=f"c{i}", skill="grasp", object_id="mug", anchor_id="a/part/handle",
+                      affordance="grasp-for-use") for i in range(4)]
+
+
+def _pool(workers=2, **kw):
+    return RolloutPool("franka_panda", fakes_config(), workers, runner=kw.pop("runner", FAKE),
+                       start_timeout=120, **kw)
+
+
+def fakes_config():
+    from aa_core.embodiment import CONFIG_DIR
+
+    return CONFIG_DIR
+
+
+def _alive(pid) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill 0; it is gone for our purposes
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_episode_jobs_share_seeds_across_policies():
+    bank, base = episode_jobs("bank", 3, 10), episode_jobs("baseline", 3, 10)
+    assert [j.seed for j in bank] == [j.seed for j in base] == [10, 11, 12]
+    assert [j.episode for j in bank] == [0, 1, 2] and {j.policy for j in base} == {"baseline"}
+    with pytest.raises(ValueError, match="unknown policy"):
+        episode_jobs("random", 1, 0)
+
+
+def test_every_job_comes_back_once_and_dispatch_uses_the_current_dropped_set(mug, candidates):
+    dropped = set()
+    with _pool() as pool:
+        results = []
+        for r in pool.run(mug, candidates, episode_jobs("bank", 6, 100), dropped=lambda: frozenset(dropped)):
+            results.append(r)
+            dropped.add("c0")  # what a DropTracker does after a failed episode
+        pids = pool.pids
+    assert sorted(r.job.episode for r in results) == list(range(6))
+    assert all(r.ok and not r.error for r in results)
+    assert {r.rollout.seed for r in results} == set(range(100, 106))
+    assert len({r.rollout.physics_steps for r in results}) == 2  # the fake reports its pid: both worked
+    # one episode in flight per worker: only the first two were sent before any result came back
+    sent_empty = [r for r in results if r.rollout.message == ""]
+    assert len(sent_empty) == 2, [r.rollout.message for r in results]
+    assert all("c0" not in {a.candidate_id for a in r.rollout.attempt_log} for r in results
+               if r.rollout.message == "c0")
+    time.sleep(0.5)
+    assert not any(_alive(p) for p in pids), "close() left worker processes behind"
+
+
+def test_baseline_jobs_get_no_candidates(mug, candidates):
+    with _pool(workers=1) as pool:
+        base, bank = list(pool.run(mug, candidates, [EpisodeJob("baseline", 0, 0), EpisodeJob("bank", 0, 0)]))
+    assert base.ok and base.rollout.policy == "baseline"
+    assert dict(base.rollout.randomization)["candidates_given"] == 0
+    assert dict(bank.rollout.randomization)["candidates_given"] == len(candidates)
+
+
+def test_a_dying_worker_is_an_error_for_its_episode_and_the_pool_recovers(mug, candidates):
+    jobs = [EpisodeJob("bank", k, 200 + k) for k in range(5)]
+    jobs[1] = EpisodeJob("bank", 1, 200 + fakes.DIE)
+    with _pool() as pool:
+        t0 = time.monotonic()
+        results = list(pool.run(mug, candidates, jobs))
+        assert time.monotonic() - t0 < 60
+        assert sorted(r.job.episode for r in results) == list(range(5))
+        (dead,) = [r for r in results if not r.ok]
+        assert dead.job.episode == 1 and "died (exit code 3)" in dead.error
+        assert len(pool.pids) == 1
+        # the next run replaces the dead worker
+        again = list(pool.run(mug, candidates, episode_jobs("bank", 2, 300)))
+        assert all(r.ok for r in again) and len(pool.pids) == 2
+
+
+def test_a_hanging_episode_times_out_and_an_episode_error_is_reported(mug, candidates):
+    jobs = [EpisodeJob("bank", 0, 400 + fakes.HANG), EpisodeJob("bank", 1, 401),
+            EpisodeJob("bank", 2, 400 + fakes.RAISE), EpisodeJob("bank", 3, 402)]
+    with _pool(episode_timeout=3.0) as pool:
+        t0 = time.monotonic()
+        results = {r.job.episode: r for r in pool.run(mug, candidates, jobs)}
+        assert time.monotonic() - t0 < 30
+    assert sorted(results) == [0, 1, 2, 3]
+    assert "ran over 3 s" in results[0].error and results[0].rollout is None
+    assert results[2].error == "fake scene 415 could not be built" and results[2].rollout is None
+    assert results[1].ok and results[3].ok
+
+
+def test_cancel_returns_at_once_and_late_results_do_not_leak_into_the_next_run(mug, candidates):
+    jobs = [EpisodeJob("bank", 0, 0), EpisodeJob("bank", 1, fakes.SLOW)] + episode_jobs("bank", 20, 2)[2:]
+    with _pool() as pool:
+        pool.wait_ready()
+        cancel = {"now": False}
+        got = []
+        t0 = time.monotonic()
+        for r in pool.run(mug, candidates, jobs, cancelled=lambda: cancel["now"]):
+            got.append(r)
+            cancel["now"] = True
+        # nothing is dispatched after the cancel and the slow episode is not waited for
+        assert time.monotonic() - t0 < 1.5
+        assert [r.job.episode for r in got] == [0]
+        # the slow episode of the cancelled run comes back during the next run and is discarded
+        nxt = list(pool.run(mug, candidates, episode_jobs("baseline", 3, 50)))
+    assert sorted(r.job.episode for r in nxt) == [0, 1, 2]
+    assert all(r.job.policy == "baseline" and r.rollout.policy == "baseline" for r in nxt)
+
+
+def test_a_runner_that_cannot_start_fails_the_pool_with_its_message(mug, candidates):
+    pool = _pool(runner="rollout_fakes:BrokenRunner")
+    with pytest.raises(PoolError, match="could not start: SimulationError: fake: no PyBullet for you"):
+        list(pool.run(mug, candidates, episode_jobs("bank", 1, 0)))
+    assert pool.closed and pool.pids == []
+    missing = _pool(runner="no_such_module_for_rollouts:Runner")
+    with pytest.raises(PoolError, match="no_such_module_for_rollouts"):
+        missing.wait_ready()

@@ -1,0 +1,219 @@
+"""Full-robot rollouts on the real graph: annotate the mug, execute its bank on the arm, compare to
+the baseline on the same scenes, and check topics, bag, VQA file and metrics agree.
+
+Needs the rollout core (aa_core.rollout, aa_core.rollout_metrics); skipped until it exists.
+The plumbing alone (with a fake core) is tested in test_rollout_node_plumbing.py.
+"""
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import pytest
+
+from aa_testing import MUG_URDF, wait_future
+
+pytest.importorskip("aa_core.rollout", reason="the rollout core (aa_core/rollout.py) is not there yet")
+pytest.importorskip("aa_core.rollout_metrics", reason="aa_core/rollout_metrics.py is not there yet")
+
+pytestmark = pytest.mark.graph
+AA = pathlib.Path(sys.executable).parent / "aa"
+BUDGET = 300          # a small bank is plenty for 3 episodes and keeps the test short
+EPISODES = 3
+SEED = 5
+METRICS = {"episodes", "successes", "exec_first", "exec_fallback", "data_success", "traj_per_hour",
+           "attempts_per_success"}   # at least these (the core may add more)
+
+
+@pytest.fixture(scope="module")
+def annotated(ros):
+    from aa_interfaces.srv import AnnotateAsset
+
+    client = ros.create_client(AnnotateAsset, "/aa/annotate_asset")
+    try:
+        assert client.wait_for_service(timeout_sec=60), "the graph did not come up"
+        req = AnnotateAsset.Request(asset_uri=str(MUG_URDF), skills=["grasp"], seed=0, candidate_budget=BUDGET)
+        r = wait_future(client.call_async(req), timeout=600)
+    finally:
+        ros.destroy_client(client)
+    assert r.success, r.message
+    assert sum(len(b.candidates) for b in r.banks) > 0
+    return r
+
+
+def _send(ros, timeout, feedback=None, **fields):
+    from rclpy.action import ActionClient
+
+    from aa_interfaces.action import CollectRollouts
+
+    client = ActionClient(ros, CollectRollouts, "/aa/collect_rollouts")
+    try:
+        assert client.wait_for_server(timeout_sec=60), "no /aa/collect_rollouts server"
+        handle = wait_future(client.send_goal_async(CollectRollouts.Goal(**fields), feedback_callback=feedback), 60)
+        assert handle.accepted
+        return wait_future(handle.get_result_async(), timeout)
+    finally:
+        client.destroy()
+
+
+@pytest.fixture(scope="module")
+def collection(ros, annotated):
+    from aa_interfaces.msg import Rollout
+    from aa_ros import qos
+
+    received, feedback = [], []
+    sub = ros.create_subscription(Rollout, qos.ROLLOUT_TOPIC, received.append, qos.ROLLOUT_QOS)
+    t0 = time.monotonic()
+    answer = _send(ros, 900, feedback=lambda f: feedback.append(f.feedback), asset_uri=str(MUG_URDF),
+                   episodes=EPISODES, seed=SEED, baseline=True)
+    wall = time.monotonic() - t0
+    deadline = time.monotonic() + 20
+    while len(received) < 2 * EPISODES and time.monotonic() < deadline:
+        time.sleep(0.1)
+    ros.destroy_subscription(sub)
+    return {"status": answer.status, "result": answer.result, "rollouts": list(received),
+            "feedback": list(feedback), "wall": wall}
+
+
+def test_collection_succeeds_and_reports_consistent_metrics(collection, annotated, record_property):
+    r = collection["result"]
+    assert r.success, r.message
+    assert collection["status"] == 4  # SUCCEEDED
+    record_property("rollout_wall_s", round(collection["wall"], 1))
+    got = collection["rollouts"]
+    bag_name = pathlib.Path(r.bag_path).name
+    mine = [m for m in got if m.collection_id == bag_name]
+    assert sorted((m.policy, m.episode) for m in mine) == sorted(
+        (p, k) for p in ("bank", "baseline") for k in range(EPISODES))
+    metrics = {m.name: m.value for m in r.metrics}
+    base = {m.name: m.value for m in r.baseline_metrics}
+    assert METRICS <= set(metrics) and METRICS <= set(base)
+    bank_rollouts = [m for m in mine if m.policy == "bank"]
+    base_rollouts = [m for m in mine if m.policy == "baseline"]
+    assert metrics["episodes"] == EPISODES == r.episodes and base["episodes"] == EPISODES
+    assert metrics["successes"] == sum(m.success for m in bank_rollouts)
+    assert base["successes"] == sum(m.success for m in base_rollouts)
+    for m in (metrics, base):
+        assert 0.0 <= m["data_success"] <= 1.0 and m["traj_per_hour"] >= 0.0
+    record_property("bank_data_success", metrics["data_success"])
+    record_property("baseline_data_success", base["data_success"])
+    # feedback: one per finished episode, the bank policy first
+    fb = collection["feedback"]
+    assert [f.episodes_done for f in fb] == list(range(1, 2 * EPISODES + 1))
+    assert [f.policy for f in fb] == ["bank"] * EPISODES + ["baseline"] * EPISODES
+    assert {f.episodes_total for f in fb} == {2 * EPISODES}
+    assert fb[EPISODES - 1].successes == metrics["successes"]
+    assert fb[-1].successes == base["successes"]
+    # dropped candidates are bank candidates
+    bank_ids = {c.candidate_id for b in annotated.banks for c in b.candidates}
+    assert set(r.dropped_candidates) <= bank_ids
+
+
+def test_rollouts_are_complete_records(collection, annotated):
+    from aa_core.rollout_types import OUTCOMES
+
+    r = collection["result"]
+    bank_ids = {c.candidate_id for b in annotated.banks for c in b.candidates}
+    mine = [m for m in collection["rollouts"] if m.collection_id == pathlib.Path(r.bag_path).name]
+    for m in mine:
+        assert m.header.frame_id == "world"
+        assert os.path.realpath(m.asset_uri) == os.path.realpath(MUG_URDF)
+        assert m.skill == "grasp" and m.embodiment == "franka_panda"
+        assert m.seed == SEED + m.episode
+        assert m.attempts <= m.considered == len(m.attempt_log)
+        assert sum(a.executed for a in m.attempt_log) == m.attempts
+        assert {a.outcome for a in m.attempt_log} <= set(OUTCOMES)
+        names = list(m.joint_samples.joint_names)
+        assert all(len(p.positions) == len(names) for p in m.joint_samples.points)
+        times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in m.joint_samples.points]
+        assert times == sorted(times)
+        if m.attempts:
+            assert m.joint_samples.points, "an executed attempt must leave joint samples"
+        if m.success:
+            last = [a for a in m.attempt_log if a.executed][-1]
+            assert last.outcome == "succeeded" and last.candidate_id == m.candidate_id
+        if m.policy == "bank":
+            assert {a.candidate_id for a in m.attempt_log} <= bank_ids
+    # the baseline ran on the same scenes
+    scenes = {(m.policy, m.episode): dict((x.name, x.value) for x in m.randomization) for m in mine}
+    for k in range(EPISODES):
+        assert scenes[("bank", k)] == scenes[("baseline", k)]
+
+
+def test_bag_holds_banks_then_rollouts_for_mcap_readers(collection, annotated):
+    from mcap.reader import make_reader
+
+    from aa_ros import qos
+    from aa_ros.bag import read_messages
+
+    r = collection["result"]
+    bag = pathlib.Path(r.bag_path)
+    assert bag.is_dir() and bag.name.startswith("mug-rollouts-seed5-")
+    with open(bag / f"{bag.name}_0.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == {qos.BANK_TOPIC, qos.ROLLOUT_TOPIC}
+        schema = summary.schemas[channels[qos.ROLLOUT_TOPIC].schema_id]
+        assert schema.name == "aa_interfaces/msg/Rollout" and schema.encoding == "ros2msg"
+        order = [c.topic for _, c, _ in reader.iter_messages(log_time_order=False)]
+    n_banks = len(annotated.banks)
+    assert order[:n_banks] == [qos.BANK_TOPIC] * n_banks
+    assert order.count(qos.ROLLOUT_TOPIC) == 2 * EPISODES
+    msgs = list(read_messages(bag))
+    used = [m for t, _, _, m in msgs[:n_banks]]
+    assert {b.bank_id for b in used} == {b.bank_id for b in annotated.banks}
+    pruned = [m for t, _, _, m in msgs[n_banks:] if t == qos.BANK_TOPIC]
+    assert bool(pruned) == bool(r.dropped_candidates)
+    for b in pruned:
+        assert not set(r.dropped_candidates) & {c.candidate_id for c in b.candidates}
+    rollouts = [m for t, _, _, m in msgs if t == qos.ROLLOUT_TOPIC]
+    live = {(m.policy, m.episode): m for m in collection["rollouts"] if m.collection_id == bag.name}
+    for m in rollouts:
+        assert m.success == live[(m.policy, m.episode)].success
+        assert list(m.ik_solution) == list(live[(m.policy, m.episode)].ik_solution)
+
+
+def test_vqa_file_has_pairs_for_every_rollout(collection):
+    r = collection["result"]
+    vqa = pathlib.Path(r.vqa_path)
+    assert vqa.is_file() and vqa.parent == pathlib.Path(r.bag_path)
+    rows = [json.loads(line) for line in vqa.read_text().splitlines() if line.strip()]
+    per = {}
+    for row in rows:
+        # the core's pair plus where it came from
+        assert {"rollout", "question_type", "question", "answer", "collection_id", "policy", "episode"} <= set(row)
+        assert row["collection_id"] == pathlib.Path(r.bag_path).name and row["question"]
+        per.setdefault((row["policy"], row["episode"]), []).append(row)
+    assert sorted(per) == sorted((p, k) for p in ("bank", "baseline") for k in range(EPISODES))
+    live = {(m.policy, m.episode): m for m in collection["rollouts"]
+            if m.collection_id == pathlib.Path(r.bag_path).name}
+    for key, pairs in per.items():
+        kinds = [p["question_type"] for p in pairs]
+        if live[key].candidate_id:  # something was executed: object, part, approach side, success
+            assert len(pairs) >= 4 and {"object", "part", "approach_side", "success"} <= set(kinds)
+        else:
+            assert {"object", "success"} <= set(kinds)
+        success = next(p for p in pairs if p["question_type"] == "success")
+        assert success["answer"] == ("yes" if live[key].success else "no")
+    # at least the bank policy executed something on the mug
+    assert any(live[("bank", k)].candidate_id for k in range(EPISODES))
+
+
+def test_bad_goals_are_refused_with_a_message(ros, tmp_path):
+    answer = _send(ros, 60, bag_path=str(tmp_path / "no_such_bag"), episodes=2)
+    assert not answer.result.success and "no such bag" in answer.result.message
+    answer = _send(ros, 60, asset_uri=str(MUG_URDF), episodes=0)
+    assert not answer.result.success and "episodes must be in 1..10000, got 0" in answer.result.message
+
+
+def test_aa_rollout_from_the_annotation_bag(graph, annotated):
+    proc = subprocess.run([str(AA), "rollout", annotated.bag_path, "--domain", str(graph["domain"]),
+                           "--episodes", "1", "--seed", "50", "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout)
+    assert report["success"], report["message"]
+    assert report["episodes"] == 1 and METRICS <= set(report["metrics"])
+    assert pathlib.Path(report["bag_path"]).parent.resolve() == pathlib.Path(graph["out"]).resolve()
