@@ -9,6 +9,10 @@
     service_timeout: 600.0                 # s, per stage call
     output_dir: annotations                # bags go under this directory (relative: to the working dir)
     asset_roots: []                        # empty: any readable path
+    # aa_rollout_node (the arm, protocol and scene are the embodiment file's arm/execution/scene blocks)
+    max_episodes: 10000                    # collections asking for more episodes per policy are refused
+    episode_timeout: 600.0                 # s an episode may take before its worker is killed
+    vqa: true                              # VQA pairs (JSON lines) beside each rollout bag
     # Language backend of aa_vl_node. "offline" needs no network and no weights and marks what it
     # cannot know as unknown; "openai" talks to any OpenAI-compatible chat-completions server with
     # image inputs (Qwen-VL served by vLLM, Ollama or llama.cpp), falling back to offline per answer.

@@ -1,8 +1,7 @@
 """Full-robot rollouts on the real graph: annotate the mug, execute its bank on the arm, compare to
 the baseline on the same scenes, and check topics, bag, VQA file and metrics agree.
 
-Needs the rollout core (aa_core.rollout, aa_core.rollout_metrics); skipped until it exists.
-The plumbing alone (with a fake core) is tested in test_rollout_node_plumbing.py.
+The plumbing alone (with a fake episode runner) is tested in test_rollout_node_plumbing.py.
 """
 import json
 import os
@@ -14,9 +13,6 @@ import time
 import pytest
 
 from aa_testing import MUG_URDF, wait_future
-
-pytest.importorskip("aa_core.rollout", reason="the rollout core (aa_core/rollout.py) is not there yet")
-pytest.importorskip("aa_core.rollout_metrics", reason="aa_core/rollout_metrics.py is not there yet")
 
 pytestmark = pytest.mark.graph
 AA = pathlib.Path(sys.executable).parent / "aa"
@@ -140,6 +136,27 @@ def test_rollouts_are_complete_records(collection, annotated):
     scenes = {(m.policy, m.episode): dict((x.name, x.value) for x in m.randomization) for m in mine}
     for k in range(EPISODES):
         assert scenes[("bank", k)] == scenes[("baseline", k)]
+
+
+def test_successful_rollouts_resimulate(collection, annotated, mug, panda):
+    """A first-attempt success, re-run here from its seed and candidate, succeeds the same way."""
+    import numpy as np
+
+    from aa_core.rollout import EpisodeRunner
+    from aa_ros.conversions import candidates_from_msg, rollout_from_msg
+
+    r = collection["result"]
+    cands = {c.candidate_id: c for b in annotated.banks for c in candidates_from_msg(b.candidates)}
+    firsts = [rollout_from_msg(m) for m in collection["rollouts"]
+              if m.collection_id == pathlib.Path(r.bag_path).name and m.policy == "bank" and m.success
+              and m.attempts == 1]
+    assert firsts, "no bank episode succeeded with its first executed candidate"
+    with EpisodeRunner(panda) as runner:
+        for ro in firsts[:2]:
+            again = runner.run(mug, [cands[ro.candidate_id]], "bank", ro.episode, ro.seed)
+            assert again.success, again.message
+            assert np.allclose(again.ik_solution, ro.ik_solution, atol=1e-9)
+            assert again.object_pose == ro.object_pose
 
 
 def test_bag_holds_banks_then_rollouts_for_mcap_readers(collection, annotated):
