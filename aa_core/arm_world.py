@@ -89,7 +89,6 @@ class ArmWorld:
             raise
 
     def _connect(self) -> None:
-        emb, arm = self.emb, self.emb.arm
         cid = p.connect(p.DIRECT)
         if cid < 0:
             raise SimulationError("cannot start a PyBullet DIRECT server")
@@ -194,10 +193,6 @@ class ArmWorld:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
         return compose(pos, orn, *self._link_in_com)
 
-    def object_speed(self) -> float:
-        lin, ang = p.getBaseVelocity(self.obj, physicsClientId=self.cid)
-        return float(np.linalg.norm(lin) + 0.1 * np.linalg.norm(ang))
-
     def box_poses(self) -> List[Tuple[np.ndarray, np.ndarray]]:
         return [tuple(np.asarray(x) for x in p.getBasePositionAndOrientation(b, physicsClientId=self.cid))
                 for b in self.distractors]
@@ -206,7 +201,7 @@ class ArmWorld:
 
     def reset_robot(self, q, finger: float) -> None:
         """Teleport the arm to ``q`` at rest with open fingers (only between episodes)."""
-        self._uncouple()
+        self.uncouple_fingers()
         for j, v in zip(self.arm_joints, q):
             p.resetJointState(self.robot, j, float(v), 0.0, physicsClientId=self.cid)
         for f in self.finger_joints:
@@ -239,7 +234,7 @@ class ArmWorld:
                                maxForce=r.coupling_force, physicsClientId=self.cid)
             self._gears.append(gear)
 
-    def _uncouple(self) -> None:
+    def uncouple_fingers(self) -> None:
         for gear in reversed(self._gears):
             p.removeConstraint(gear, physicsClientId=self.cid)
         self._gears.clear()
@@ -251,20 +246,11 @@ class ArmWorld:
     def arm_q(self) -> np.ndarray:
         return self.joint_positions()[:len(self.arm_joints)]
 
-    def ee_pose(self) -> Tuple[np.ndarray, np.ndarray]:
-        st = p.getLinkState(self.robot, self.ee, computeForwardKinematics=True, physicsClientId=self.cid)
-        return np.asarray(st[4]), np.asarray(st[5])
-
     def finger_contacts(self) -> int:
         """Fingers within contact tolerance of the object."""
         pts = p.getClosestPoints(self.robot, self.obj, CONTACT_TOL, physicsClientId=self.cid)
         links = {pt[3] for pt in pts}
         return sum(f in links for f in self.finger_joints)
-
-    def robot_touches_distractor(self) -> bool:
-        return any(p.getContactPoints(self.robot, b, physicsClientId=self.cid) for b in self.distractors)
-
-    # -- stepping ------------------------------------------------------------
 
     def step(self, n: int = 1, recorder=None) -> None:
         for _ in range(int(n)):

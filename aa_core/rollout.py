@@ -476,7 +476,7 @@ class EpisodeRunner:
     def _back_off(self, g_quat, recorder) -> None:
         """Open the hand and withdraw along the approach (no planning: it leaves the way it came)."""
         w, ex, v = self.world, self.ex, self.emb.validation
-        w._uncouple()
+        w.uncouple_fingers()
         w.drive_fingers(v.finger_open, max_velocity=OPEN_SPEED)
         w.step(int(v.finger_open / OPEN_SPEED / self.dt) + 10, recorder)
         q = w.arm_q()
