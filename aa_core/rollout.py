@@ -27,7 +27,8 @@ An episode (:meth:`EpisodeRunner.run`):
    least ``success_height`` and both fingers still touch it.
 6. **Fallback.** An infeasible candidate is skipped; after a failed execution
    the hand opens and backs off along its approach, the object's new pose is
-   read, and the next candidate is tried, until one succeeds,
+   read, the remaining candidates are moved with it (the baseline samples
+   again from what it now sees), and the next one is tried, until one succeeds,
    ``max_attempts`` have been executed, ``max_candidates`` have been looked
    at or the bank is exhausted.
 
@@ -312,31 +313,35 @@ class EpisodeRunner:
                            wall_time=time.perf_counter() - t0, physics_steps=w.steps, **base)
 
         rng = np.random.default_rng([int(seed), 0xBA5E])
-        if policy == "baseline":
-            candidates = self.baseline_candidates(asset, obj_pose, rng, ex.max_candidates, prefix=f"baseline-{seed}")
-            world_frame = True
-        else:
-            world_frame = False
-        dropped = frozenset(dropped)
-        candidates = [c for c in candidates if c.candidate_id not in dropped]
-        if candidates:
-            pos, quat = self._world_poses(candidates, obj_pose, world_frame)
+        pending = [c for c in candidates if c.candidate_id not in frozenset(dropped)]
+        rounds = 0
+
+        def retrieve(pose):
+            """The untried candidates in the world at the object's current pose, table cut applied."""
+            nonlocal pending, rounds
+            if policy == "baseline":
+                # sampled from what the robot sees now, so again after the object has moved
+                pending = self.baseline_candidates(asset, pose, rng, ex.max_candidates - considered,
+                                                   prefix=f"baseline-{seed}-{rounds}")
+            rounds += 1
+            if not pending:
+                return [], 0
+            pos, quat = self._world_poses(pending, pose, policy == "baseline")
             keep = self.clear_of_table(pos, quat)
-            table_cut = int(len(candidates) - keep.sum())
-            candidates = [(c, pp, qq) for c, pp, qq, k in zip(candidates, pos, quat, keep) if k]
-        else:
-            table_cut = 0
+            return ([(c, pp, qq) for c, pp, qq, k in zip(pending, pos, quat, keep) if k],
+                    int(len(pending) - keep.sum()))
+
         log: List[RolloutAttempt] = []
         attempts = considered = 0
         last: Optional[tuple] = None
         success = False
-        message = "" if candidates or table_cut else "no candidates"
-        for cand, g_pos, g_quat in candidates:
-            if attempts >= ex.max_attempts or considered >= ex.max_candidates:
-                break
+        queue, table_cut = retrieve(obj_pose)
+        message = "" if queue or table_cut else "no candidates"
+        while queue and attempts < ex.max_attempts and considered < ex.max_candidates:
+            cand, g_pos, g_quat = queue.pop(0)
+            pending = [c for c in pending if c.candidate_id != cand.candidate_id]
             considered += 1
-            box_poses = w.box_poses()
-            motion = self._motions(asset, obj_pose, box_poses, scene.boxes, g_pos, g_quat, w.arm_q(), seed)
+            motion = self._motions(asset, obj_pose, w.box_poses(), scene.boxes, g_pos, g_quat, w.arm_q(), seed)
             if isinstance(motion, RolloutAttempt):
                 log.append(RolloutAttempt(cand.candidate_id, cand.anchor_id, motion.outcome, motion.detail))
                 continue
@@ -353,6 +358,8 @@ class EpisodeRunner:
             if obj_pose[0][2] < OFF_TABLE_Z:
                 message = "object knocked off the table"
                 break
+            # the failed grasp may have moved the object: the rest of the ranking follows it
+            queue, table_cut = retrieve(obj_pose)
         if not success and not message:
             if attempts == 0:
                 message = (f"no feasible candidate among {considered} considered "
