@@ -289,11 +289,6 @@ def _as_bag(target: str):
     return None
 
 
-# table order; metrics the node sends beyond these follow them
-ROLLOUT_METRICS = ("episodes", "successes", "executable_episodes", "exec_first", "exec_fallback", "data_success",
-                   "traj_per_hour", "attempts_per_success", "wall_time")
-
-
 COUNT_METRICS = ("episodes", "successes", "executable_episodes")
 
 
@@ -315,7 +310,10 @@ def _json_metrics(metrics: dict) -> dict:
 
 def format_rollout_metrics(bank: dict, baseline: dict = None) -> str:
     """The collection metrics as a small table: bank (and baseline) side by side."""
-    names = [k for k in ROLLOUT_METRICS if k in bank or (baseline and k in baseline)]
+    from aa_core.rollout_metrics import METRIC_NAMES
+
+    # table order; metrics the node sends beyond these follow them
+    names = [k for k in METRIC_NAMES if k in bank or (baseline and k in baseline)]
     names += [k for k in list(bank) + list(baseline or {}) if k not in names]
     names = list(dict.fromkeys(names))
     width = max([len(n) for n in names] + [6])
