@@ -26,6 +26,8 @@ from .summary import (annotation_summary, figures_json, format_annotation, forma
                       pair_figures)
 
 GRAPH_START_TIMEOUT = 60.0
+# s after a goal's last feedback (fraction 1) before its result is requested again
+RESULT_RETRY_AFTER = 30.0
 
 
 def expand_assets(items) -> list:
@@ -193,6 +195,7 @@ class BatchRunner:
 
         queue = list(enumerate(self.assets))
         inflight = {}
+        finished_at = {}
         reports = [None] * len(self.assets)
         while queue or inflight:
             while queue and len(inflight) < max(1, self.args.parallel):
@@ -204,8 +207,10 @@ class BatchRunner:
                                      seed=self.args.seed, candidate_budget=self.args.budget)
                 self.status[name] = ("queued", 0.0)
 
-                def on_feedback(msg, name=name):
+                def on_feedback(msg, name=name, i=i):
                     self.status[name] = (msg.feedback.stage, msg.feedback.fraction)
+                    if msg.feedback.fraction >= 1.0:
+                        finished_at.setdefault(i, time.monotonic())
                     self._draw()
 
                 inflight[i] = (asset, name, self.client.send_goal_async(goal, feedback_callback=on_feedback),
@@ -220,6 +225,15 @@ class BatchRunner:
                         self.finished += 1
                         continue
                     inflight[i] = (asset, name, sent, handle.get_result_async())
+                elif (result_future is not None and not result_future.done() and i in finished_at
+                      and time.monotonic() - finished_at[i] > RESULT_RETRY_AFTER):
+                    # The server said it was done, but its answer has not come. A reply is not
+                    # resent once DDS has lost it (a client dropped from discovery on a loaded
+                    # machine); the server keeps the result, so ask for it again.
+                    finished_at[i] = time.monotonic()
+                    sys.stderr.write(f"\n{name}: no result {RESULT_RETRY_AFTER:.0f} s after it finished; "
+                                     "asking again\n")
+                    inflight[i] = (asset, name, sent, sent.result().get_result_async())
                 elif result_future is not None and result_future.done():
                     result = result_future.result().result
                     reports[i] = self._report(asset, bool(result.success), result.message, result)
