@@ -79,17 +79,44 @@ class GraphSession:
         from aa_interfaces.action import Annotate, CollectRollouts
         from aa_ros import qos
 
+        lock = threading.Lock()
+
+        class SerialActionClient(ActionClient):
+            """rclpy's ActionClient stores a request's future only after sending the request: the
+            executor thread can take the reply in between and drop it ("Ignoring unexpected goal
+            response"), and that goal never completes for us. Requests and spinning share a lock."""
+
+            def send_goal_async(self, *args, **kwargs):
+                with lock:
+                    return super().send_goal_async(*args, **kwargs)
+
+            def _get_result_async(self, *args, **kwargs):
+                with lock:
+                    return super()._get_result_async(*args, **kwargs)
+
+            def _cancel_goal_async(self, *args, **kwargs):
+                with lock:
+                    return super()._cancel_goal_async(*args, **kwargs)
+
         rclpy.init(args=None, domain_id=self.domain)
         self.node = rclpy.create_node("aa_cli")
-        self.client = ActionClient(self.node, Annotate, qos.ANNOTATE_ACTION)
-        self.rollout_client = ActionClient(self.node, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION)
+        self.client = SerialActionClient(self.node, Annotate, qos.ANNOTATE_ACTION)
+        self.rollout_client = SerialActionClient(self.node, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION)
         wanted = [(c, name) for c, name, want in ((self.client, qos.ANNOTATE_ACTION, self.annotate),
                                                   (self.rollout_client, qos.COLLECT_ROLLOUTS_ACTION, self.rollouts))
                   if want]
         needed = [c for c, _ in wanted]
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
-        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._stop = threading.Event()
+
+        def spin():
+            while not self._stop.is_set():
+                with lock:
+                    self.executor.spin_once(timeout_sec=0.01)
+                time.sleep(0.0005)  # a waiting request gets the lock
+
+        self.spinner = threading.Thread(target=spin, daemon=True)
         self.spinner.start()
         try:
             wait = 1.0 if self.args.domain is not None else 0.0
@@ -127,8 +154,9 @@ class GraphSession:
 
         if self.graph is not None:
             self.graph.stop()
-        self.executor.shutdown()
+        self._stop.set()
         self.spinner.join(timeout=5.0)
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown()
 
