@@ -38,7 +38,7 @@ from aa_ros.bag import BagWriter
 from aa_ros.conversions import (anchor_from_msg, asset_from_msg, bank_msg, candidates_from_msg,
                                 candidates_msg, cloud_from_msg, keypoint_from_msg, part_from_msg,
                                 region_from_msg)
-from aa_ros.spin import run_node
+from aa_ros.spin import finish_goal, run_node
 
 from .markers import bank_markers
 from .validator_pool import Cancelled, PoolError, ValidatorPool
@@ -125,13 +125,7 @@ class CandidateNode(Node):
             goal_handle.publish_feedback(fb)
 
         result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
-        if goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        elif result.success:
-            goal_handle.succeed()
-        else:
-            goal_handle.abort()
-        return result
+        return finish_goal(goal_handle, result)
 
     # ------------------------------------------------------------ pipeline
 

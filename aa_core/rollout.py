@@ -242,17 +242,16 @@ class EpisodeRunner:
                   ("distractors", float(len(boxes))))
         return Scene((x, y, z), tuple(map(float, quat)), mass_scale, tuple(boxes), params)
 
-    def _obstacles(self, asset: Asset, obj_pose, box_poses, boxes, with_object: bool = True):
+    def _obstacles(self, asset: Asset, obj_pose, box_poses, boxes):
         sc = self.sc
         t = np.eye(4)
         t[:3, 3] = [sc.table_center[0], sc.table_center[1], -sc.table_size[2] / 2.0]
         obs = [box_obstacle("table", sc.table_size, t)]
         for i, (b, (pos, quat)) in enumerate(zip(boxes, box_poses)):
             obs.append(box_obstacle(f"distractor_{i}", b.size, pose_matrix(pos, quat)))
-        if with_object:
-            t_obj = pose_matrix(*obj_pose)
-            for i, (v, f) in enumerate(self._pieces(asset)):
-                obs.append(mesh_obstacle(f"object_{i}", v, f, t_obj, convex=True))
+        t_obj = pose_matrix(*obj_pose)
+        for i, (v, f) in enumerate(self._pieces(asset)):
+            obs.append(mesh_obstacle(f"object_{i}", v, f, t_obj, convex=True))
         return obs
 
     # -- one episode ---------------------------------------------------------

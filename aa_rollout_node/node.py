@@ -34,7 +34,7 @@ from aa_ros import qos
 from aa_ros.bag import BagWriter, read_messages
 from aa_ros.conversions import (anchor_from_msg, bank_from_msg, bank_msg, keypoint_from_msg, metrics_msg,
                                 part_from_msg, region_from_msg, rollout_msg)
-from aa_ros.spin import run_node
+from aa_ros.spin import finish_goal, run_node
 
 from .collection import (bag_name, bank_key, banks_for, complete_part_names, latest_banks, part_names,
                          prune_bank, vqa_lines)
@@ -165,13 +165,7 @@ class RolloutNode(Node):
             goal_handle.publish_feedback(CollectRollouts.Feedback(**fields))
 
         result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
-        if goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        elif result.success:
-            goal_handle.succeed()
-        else:
-            goal_handle.abort()
-        return result
+        return finish_goal(goal_handle, result)
 
     def _run(self, goal, feedback, cancelled) -> CollectRollouts.Result:
         result = CollectRollouts.Result()

@@ -1,4 +1,4 @@
-"""The Jazzy main() every node shares: init, spin, clean shutdown."""
+"""What every node shares: the Jazzy main() (init, spin, clean shutdown) and ending an action goal."""
 from __future__ import annotations
 
 import sys
@@ -52,3 +52,14 @@ def answer_errors(node: "rclpy.node.Node", handler):
         return response
 
     return wrapped
+
+
+def finish_goal(goal_handle, result):
+    """End an action goal by how its work went: cancelled, succeeded (``result.success``) or aborted."""
+    if goal_handle.is_cancel_requested:
+        goal_handle.canceled()
+    elif result.success:
+        goal_handle.succeed()
+    else:
+        goal_handle.abort()
+    return result
