@@ -259,17 +259,15 @@ class ArmWorld:
             if recorder is not None:
                 recorder(self)
 
-    def follow(self, positions: np.ndarray, velocities: np.ndarray, recorder=None) -> float:
-        """Track a timed trajectory sampled at the time step; returns the largest joint error (rad).
+    def follow(self, positions: np.ndarray, velocities: np.ndarray, recorder=None) -> None:
+        """Track a timed trajectory sampled at the time step.
 
         The targets are sent one sample per step; after the last one the arm
         gets as many extra steps as it needs (up to 0.5 s) to settle on it.
         """
-        worst = 0.0
         for q, dq in zip(positions, velocities):
             self._command(q, dq)
             self.step(recorder=recorder)
-            worst = max(worst, float(np.max(np.abs(self.arm_q() - q))))
         goal = positions[-1]
         zero = np.zeros_like(goal)
         for _ in range(int(0.5 / self.emb.validation.time_step)):
@@ -277,7 +275,6 @@ class ArmWorld:
                 break
             self._command(goal, zero)
             self.step(recorder=recorder)
-        return worst
 
     def close(self) -> None:
         if self.cid >= 0:
