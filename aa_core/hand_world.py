@@ -192,6 +192,8 @@ def convex_pieces(asset: Asset, log: logging.Logger) -> List[trimesh.Trimesh]:
             continue
         try:
             hull = trimesh.convex.convex_hull(v)
+        except MemoryError:
+            raise
         except Exception as exc:  # qhull raises its own error types on flat input
             log.warning("asset %s: collision part %d is degenerate (%s), skipped", asset.asset_id, i, exc)
             continue
