@@ -48,6 +48,7 @@ IMPLEMENTED_SKILLS = tuple(GENERATORS)
 # Skills whose validated candidates are perturbed and copied about symmetry axes.
 AUGMENTED_SKILLS = ("grasp",)
 OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
+SHUTDOWN_GRACE = 10.0      # s a stopping node waits for running requests to close their bags
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class CoordinatorConfig:
     max_candidate_budget: int
     validator_batch: int
     max_concurrent: int
+    max_queued: int
     service_timeout: float
     output_dir: pathlib.Path
 
@@ -72,6 +74,11 @@ class CandidateNode(Node):
         self.cfg = self._read_parameters()
         self._group = ReentrantCallbackGroup()
         self._slots = threading.BoundedSemaphore(self.cfg.max_concurrent)
+        self._admitted = 0                   # requests running or waiting for a slot
+        self._admit_lock = threading.Condition()
+        self._stopping = threading.Event()
+        # every admitted request may hold a thread; the pool's and the stages' answers need more
+        self.executor_threads = self.cfg.max_concurrent + self.cfg.max_queued + 4
         self._core_log = logging.getLogger("aa_candidate_node")
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
         self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
@@ -102,18 +109,22 @@ class CandidateNode(Node):
             validator_batch=p("validator_batch", 64, "candidates per validation request"),
             max_concurrent=p("max_concurrent_requests", 2,
                              "annotations run at once; they share the validator pool"),
+            max_queued=p("max_queued_requests", 4,
+                         "requests waiting for a slot; beyond that a request is answered busy"),
             service_timeout=p("service_timeout", 600.0, "s to wait for a stage or a validator"),
             output_dir=pathlib.Path(p("output_dir", "annotations", "bags are written under this folder")),
         )
         if min(cfg.candidate_budget, cfg.validator_batch, cfg.service_timeout, cfg.max_concurrent) <= 0:
             raise ConfigError("candidate_budget, validator_batch, max_concurrent_requests and "
                               "service_timeout must be > 0")
+        if cfg.max_queued < 0:
+            raise ConfigError("max_queued_requests must be >= 0")
         return cfg
 
     # ------------------------------------------------------------ entry points
 
     def _on_service(self, request, response):
-        result = self._run(request, feedback=lambda **_: None, cancelled=lambda: False)
+        result = self._run(request, feedback=lambda **_: None, cancelled=self._stopping.is_set)
         response.success, response.message = result.success, result.message
         response.banks, response.bag_path = result.banks, result.bag_path
         response.annotation = result.annotation
@@ -124,7 +135,8 @@ class CandidateNode(Node):
             fb = Annotate.Feedback(stage=stage, skill=skill, counts=counts, fraction=float(fraction))
             goal_handle.publish_feedback(fb)
 
-        result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
+        result = self._run(goal_handle.request, feedback,
+                           lambda: goal_handle.is_cancel_requested or self._stopping.is_set())
         return finish_goal(goal_handle, result)
 
     # ------------------------------------------------------------ pipeline
@@ -135,9 +147,20 @@ class CandidateNode(Node):
             skills, emb, budget = self._check_request(request)
         except AnnotateError as exc:
             result.success, result.message = False, str(exc)
+            self.get_logger().warning(f"{request.asset_uri}: {result.message}")
             return result
-        if not self._slots.acquire(timeout=self.cfg.service_timeout):
-            result.success, result.message = False, "busy: every annotation slot stayed taken"
+        with self._admit_lock:
+            if self._admitted >= self.cfg.max_concurrent + self.cfg.max_queued:
+                result.success = False
+                result.message = (f"busy: {self.cfg.max_concurrent} annotations running and "
+                                  f"{self.cfg.max_queued} waiting; try again later")
+                return result
+            self._admitted += 1
+        try:
+            self._wait_for_slot(feedback, cancelled)
+        except Cancelled:
+            self._leave()
+            result.success, result.message = False, self._cancel_message()
             return result
         try:
             banks, annotation, bag_path, summary = self._annotate(request, skills, emb, budget, feedback,
@@ -145,7 +168,7 @@ class CandidateNode(Node):
             result.success, result.message = True, summary
             result.banks, result.annotation, result.bag_path = banks, annotation, bag_path
         except Cancelled:
-            result.success, result.message = False, "cancelled"
+            result.success, result.message = False, self._cancel_message()
         except (AnnotateError, StageError, PoolError) as exc:
             result.success, result.message = False, str(exc)
         except Exception as exc:  # a bug: answer the client instead of leaving it hanging
@@ -153,9 +176,34 @@ class CandidateNode(Node):
             result.success, result.message = False, f"internal error: {type(exc).__name__}: {exc}"
         finally:
             self._slots.release()
+            self._leave()
         if not result.success:
             self.get_logger().warning(f"{request.asset_uri}: {result.message}")
         return result
+
+    def _wait_for_slot(self, feedback, cancelled) -> None:
+        if self._slots.acquire(blocking=False):
+            return
+        feedback(stage="queued", skill="", counts=FunnelCounts(), fraction=0.0)
+        while not self._slots.acquire(timeout=0.2):
+            if cancelled():
+                raise Cancelled()
+
+    def _leave(self) -> None:
+        with self._admit_lock:
+            self._admitted -= 1
+            self._admit_lock.notify_all()
+
+    def _cancel_message(self) -> str:
+        return "cancelled: the coordinator is shutting down" if self._stopping.is_set() else "cancelled"
+
+    def destroy_node(self):
+        # SIGTERM: stop every request at its next check and let it finish writing its bag
+        self._stopping.set()
+        with self._admit_lock:
+            if not self._admit_lock.wait_for(lambda: self._admitted == 0, timeout=SHUTDOWN_GRACE):
+                self.get_logger().warning(f"{self._admitted} requests still running at shutdown")
+        super().destroy_node()
 
     def _check_request(self, request):
         skills = list(dict.fromkeys(request.skills)) or list(IMPLEMENTED_SKILLS)
@@ -173,15 +221,20 @@ class CandidateNode(Node):
                               f"{self.cfg.max_candidate_budget}")
         return skills, emb, budget
 
-    def _call(self, client, request, what: str):
+    def _call(self, client, request, what: str, cancelled):
         if not client.wait_for_service(timeout_sec=min(30.0, self.cfg.service_timeout)):
             raise StageError(f"{what}: service {client.srv_name} is not available")
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.cfg.service_timeout):
-            client.remove_pending_request(future)
-            raise StageError(f"{what}: no answer from {client.srv_name} in {self.cfg.service_timeout:.0f} s")
+        deadline = time.monotonic() + self.cfg.service_timeout
+        while not done.wait(0.2):
+            if cancelled() or time.monotonic() > deadline:
+                client.remove_pending_request(future)
+                if cancelled():
+                    raise Cancelled()
+                raise StageError(f"{what}: no answer from {client.srv_name} in "
+                                 f"{self.cfg.service_timeout:.0f} s")
         response = future.result()
         if not response.success:
             raise StageError(response.message)
@@ -195,7 +248,7 @@ class CandidateNode(Node):
         feedback(stage="ground", skill=",".join(skills), counts=FunnelCounts(), fraction=0.0)
         t = time.monotonic()
         grounded = self._call(self._ground, GroundAsset.Request(asset_uri=request.asset_uri, seed=seed),
-                              "ground")
+                              "ground", cancelled)
         asset = asset_from_msg(grounded.asset)
         anchors = [anchor_from_msg(a) for a in grounded.anchors]
         annotation = grounded.annotation
@@ -229,19 +282,23 @@ class CandidateNode(Node):
         markers = bank_markers(asset, retained, rejected, emb.gripper.approach_axis, stamp)
         annotation.header.stamp = stamp
         with BagWriter(bag_path) as bag:
-            # the annotations first: a bag cut short by a crash still says what the asset is
-            self._annotation_pub.publish(annotation)
+            # the annotations first: a bag cut short by a crash still says what the asset is;
+            # each write is flushed, so every bank written before a kill stays readable
             bag.write(qos.ANNOTATION_TOPIC, annotation)
             for m in bank_msgs:
-                self._bank_pub.publish(m)
                 bag.write(qos.BANK_TOPIC, m)
             bag.write(qos.MARKER_TOPIC, markers)
+        # published once the bag is closed: a subscriber never holds a bank the bag lacks
+        self._annotation_pub.publish(annotation)
+        for m in bank_msgs:
+            self._bank_pub.publish(m)
         self._marker_pub.publish(markers)
         self._previews(bag_path, asset, annotation, cloud_points, cloud_parts, parts, retained, emb)
         f = total_funnel(banks)
         summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
                    f"{f.physics_validated} physics-validated, {f.retained} retained "
-                   f"in {len(banks)} banks ({wall:.1f} s)")
+                   f"in {len(banks)} banks ({wall:.1f} s)"
+                   + (f"; asset warnings: {'; '.join(asset.warnings)}" if asset.warnings else ""))
         self.get_logger().info(summary)
         feedback(stage="done", skill=",".join(skills), counts=total_counts(bank_msgs), fraction=1.0)
         return bank_msgs, annotation, str(bag_path), summary
@@ -275,7 +332,7 @@ class CandidateNode(Node):
         t = lap("generate", t)
         counts.generated = len(candidates)
         stage("optimize", 0.1)
-        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates)
+        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, cancelled)
         t = lap("optimize", t)
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
         stage("validate", 0.2)
@@ -289,7 +346,7 @@ class CandidateNode(Node):
         if skill in AUGMENTED_SKILLS and emb.augmentation.max_parents > 0:
             stage("augment", 0.7)
             extra = augment(asset, validated, emb, seed, symmetry)
-            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra)
+            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, cancelled)
             augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
                                            feedback, (lo + 0.75 * (hi - lo), lo + 0.95 * (hi - lo)),
                                            cancelled) + extra_infeasible
@@ -304,13 +361,13 @@ class CandidateNode(Node):
         rejected = [c for c in everything if not c.validation.passed]
         return banks, rejected, tuple(timing)
 
-    def _optimize_all(self, asset_msg, emb, candidates):
+    def _optimize_all(self, asset_msg, emb, candidates, cancelled):
         """(feasible, infeasible) core candidates after the optimizer node."""
         optimized = []
         for i in range(0, len(candidates), OPTIMIZE_CHUNK):
             req = OptimizeCandidates.Request(asset=asset_msg, embodiment=emb.name,
                                              candidates=candidates_msg(candidates[i:i + OPTIMIZE_CHUNK]))
-            optimized.extend(self._call(self._optimize, req, "optimize").candidates)
+            optimized.extend(self._call(self._optimize, req, "optimize", cancelled).candidates)
         out = candidates_from_msg(optimized)
         return ([c for c in out if c.stage >= STAGE_IK_FEASIBLE],
                 [c for c in out if c.stage < STAGE_IK_FEASIBLE])
@@ -365,7 +422,7 @@ def total_counts(bank_msgs) -> FunnelCounts:
 
 
 def main(args=None):
-    run_node(CandidateNode, threads=8, args=args)
+    run_node(CandidateNode, args=args)
 
 
 if __name__ == "__main__":

@@ -275,7 +275,7 @@ def _primitive(kind: str, dims: List[float], where: str) -> trimesh.Trimesh:
     return trimesh.creation.icosphere(subdivisions=3, radius=dims[0])
 
 
-def _referenced_path(ref: str, owner: pathlib.Path, scheme: str) -> pathlib.Path:
+def referenced_path(ref: str, owner: pathlib.Path, scheme: str = "package://") -> pathlib.Path:
     """A mesh reference of a URDF (``package://``) or SDF (``model://``), or a plain relative path.
 
     ``scheme://<pkg>/rel`` or ``scheme://rel`` is looked up in the asset's folder
@@ -298,7 +298,7 @@ def _mesh_at(ref: str, scale: List[float], owner: pathlib.Path, scheme: str, rea
              digest, warnings: List[str]) -> trimesh.Trimesh:
     if not ref:
         raise AssetError(f"{owner}: a <mesh> names no file")
-    mesh_path = _referenced_path(ref, owner, scheme)
+    mesh_path = referenced_path(ref, owner, scheme)
     if not mesh_path.is_file():
         raise AssetError(f"{owner}: referenced mesh not found: {ref} (looked at {mesh_path.resolve()})")
     mesh = _drop_degenerate(_read_mesh(mesh_path, reads), mesh_path.name, warnings).copy()
@@ -328,7 +328,7 @@ def _geometry(geom, path, reads, digest, warnings, sdf: bool) -> Optional[trimes
     return None
 
 
-def _urdf_origin(elem, path) -> np.ndarray:
+def urdf_origin(elem, path) -> np.ndarray:
     o = elem.find("origin") if elem is not None else None
     if o is None:
         return np.eye(4)
@@ -346,7 +346,7 @@ def _link_frames(root: ET.Element, urdf_path: pathlib.Path) -> Tuple[dict, str]:
         parent, child = j.find("parent"), j.find("child")
         if parent is None or child is None:
             raise AssetError(f"{urdf_path}: joint {j.get('name')!r} lacks parent or child")
-        children.setdefault(parent.get("link"), []).append((child.get("link"), _urdf_origin(j, urdf_path)))
+        children.setdefault(parent.get("link"), []).append((child.get("link"), urdf_origin(j, urdf_path)))
     child_names = {c for cs in children.values() for c, _ in cs}
     roots = [l for l in links if l not in child_names]
     if len(roots) != 1:
@@ -430,7 +430,7 @@ def _load_urdf(path: pathlib.Path, reads: _Reads, log: logging.Logger) -> Asset:
         warnings.append("articulated URDF: geometry taken at the zero joint configuration")
     bodies = _gather(root.findall("link"), lambda link: frames[link.get("name")],
                      lambda g: _geometry(g, path, reads, digest, warnings, sdf=False),
-                     lambda e: _urdf_origin(e, path), lambda i: i.find("mass").get("value"), path)
+                     lambda e: urdf_origin(e, path), lambda i: i.find("mass").get("value"), path)
     return bodies.asset(path, root.get("name") or path.stem, "urdf", warnings, digest)
 
 

@@ -15,7 +15,7 @@ import coal
 import numpy as np
 import trimesh
 
-from .asset_loading import _origin, _resolve_mesh_path
+from .asset_loading import referenced_path, urdf_origin
 from .embodiment import Embodiment, resolve_data_uri
 from .errors import ConfigError
 from .schema import MeshData
@@ -69,7 +69,7 @@ def load_gripper_model(emb: Embodiment) -> GripperModel:
     joints = {}
     for j in root.findall("joint"):
         axis = [float(v) for v in (j.find("axis").get("xyz") if j.find("axis") is not None else "1 0 0").split()]
-        joints[j.find("child").get("link")] = (j.find("parent").get("link"), _origin(j), j.get("type"),
+        joints[j.find("child").get("link")] = (j.find("parent").get("link"), urdf_origin(j, urdf_path), j.get("type"),
                                                axis, j.get("name"))
     ee = emb.gripper.ee_link
     if ee not in {l.get("name") for l in root.findall("link")}:
@@ -92,8 +92,8 @@ def load_gripper_model(emb: Embodiment) -> GripperModel:
             m = col.find("geometry/mesh")
             if m is None:
                 continue
-            mesh = trimesh.load(str(_resolve_mesh_path(m.get("filename"), urdf_path)), force="mesh")
-            mesh.apply_transform(_origin(col))
+            mesh = trimesh.load(str(referenced_path(m.get("filename"), urdf_path)), force="mesh")
+            mesh.apply_transform(urdf_origin(col, urdf_path))
             meshes.append(mesh)
         if meshes:
             geoms.append(GripperLinkGeometry(name, trimesh.util.concatenate(meshes).convex_hull))

@@ -131,8 +131,8 @@ def load_untrusted(uri: str, roots: AssetRoots = ANY, limits: LoadLimits = LoadL
                 child.join(5.0)
                 code = child.exitcode
                 how = _signal_name(code) if code is not None and code < 0 else f"exit code {code}"
-                raise AssetError(f"{path}: loading crashed ({how}) in {stage} under the "
-                                 f"{limits.max_memory_mb} MB memory limit; the asset is refused") from None
+                raise AssetError(f"{path}: loading crashed ({how}) in {stage} (memory limit "
+                                 f"{limits.max_memory_mb} MB); the asset is refused") from None
             if kind == "stage":
                 stage = value
             else:

@@ -9,6 +9,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], threads: int = 4, args=None) -> None:
+    """Spin the node ``factory`` makes; a node's ``executor_threads`` attribute overrides ``threads``."""
     # rclpy's own handlers (SIGINT and SIGTERM) shut the context down, which
     # ends the spin with ExternalShutdownException; a Python-level handler
     # would only run once the executor wakes up.
@@ -16,7 +17,7 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], threads: int = 4, args=No
     node = None
     try:
         node = factory()
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = MultiThreadedExecutor(num_threads=getattr(node, "executor_threads", threads))
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

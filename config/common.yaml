@@ -6,9 +6,16 @@
     max_candidate_budget: 100000           # requests above this are refused
     validator_batch: 64                    # candidates per validation request
     max_concurrent_requests: 2             # annotations run at once, sharing the validator pool
+    max_queued_requests: 4                 # more wait for a slot; beyond that a request is answered "busy"
     service_timeout: 600.0                 # s, per stage call
     output_dir: annotations                # bags go under this directory (relative: to the working dir)
-    asset_roots: []                        # empty: any readable path
+    asset_roots: []                        # folders assets and bags may be read from; empty: any
+                                           # readable path (`aa up` passes its --asset-root folders)
+    assets:                                # what loading one asset may cost (aa_vl_node, aa_rollout_node)
+      max_file_mb: 256.0                   # the asset file and every mesh it references
+      max_faces: 2000000                   # triangles of all its meshes
+      max_memory_mb: 6144                  # address space of the child process that loads it
+      load_timeout: 180.0                  # s to parse it and load it into PyBullet
     # aa_rollout_node (the arm, protocol and scene are the embodiment file's arm/execution/scene blocks)
     max_episodes: 10000                    # collections asking for more episodes per policy are refused
     episode_timeout: 600.0                 # s an episode may take before its worker is killed

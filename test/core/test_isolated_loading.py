@@ -21,7 +21,7 @@ def test_an_asset_that_segfaults_pybullet_is_refused_and_the_caller_lives():
     sdf = DATA / "gripper" / "wsg50_one_motor_gripper_free_base.sdf"
     load_asset(str(sdf))  # our own parser reads it; PyBullet's crashes on it
     with pytest.raises(AssetError, match=r"wsg50_one_motor_gripper_free_base.sdf: loading crashed "
-                                         r"\(SIGSEGV\) in PyBullet's SDF loader under the 6144 MB memory limit"):
+                                         r"\(SIGSEGV\) in PyBullet's SDF loader \(memory limit 6144 MB\); the asset is refused"):
         load_untrusted(str(sdf))
     sibling = load_untrusted(str(DATA / "gripper" / "wsg50_one_motor_gripper_new_free_base.sdf"))
     assert sibling.source_format == "sdf" and sibling.collision_parts
@@ -37,7 +37,7 @@ def test_memory_and_time_limits(tmp_path):
     trimesh.creation.icosphere(subdivisions=6, radius=0.05).export(path)   # 81920 triangles
     # where the allocation fails decides between Python's MemoryError and a crash in PyBullet
     with pytest.raises(AssetError, match=r"dense.stl: loading (needs more than the 500 MB limit|"
-                                         r"crashed .* under the 500 MB memory limit)"):
+                                         r"crashed .* \(memory limit 500 MB\))"):
         load_untrusted(str(path), limits=LoadLimits(max_memory_mb=500))
     with pytest.raises(AssetError, match=r"dense.stl: loading took more than 0.05 s"):
         load_untrusted(str(path), limits=LoadLimits(timeout=0.05))
