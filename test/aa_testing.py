@@ -41,3 +41,31 @@ def spun_node(domain: int, name: str):
         thread.join(timeout=5)
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+# --------------------------------------------------------------------------- the README's fault table
+# Tests that try a bad input or a fault add a row; `make test` writes the table to FAULT_TABLE.
+
+FAULT_TABLE = ROOT / "build" / "hostile-inputs.md"
+AREAS = ("bad asset", "security", "bad request", "fault", "load")
+_ROWS = []
+
+
+def fault_row(area: str, case: str, answer: str, kept: str, *paths) -> None:
+    """One row: what was tried, what the service answered (paths shortened), what was kept."""
+    assert area in AREAS, area
+    text = " ".join(str(answer).split())
+    for p in sorted({str(p) for p in (*paths, DATA)}, key=len, reverse=True):
+        text = text.replace(p, "…" if p != str(DATA) else "pybullet_data")
+    if len(text) > 180:
+        text = text[:177] + "..."
+    _ROWS.append((AREAS.index(area), area, case, text.replace("|", "\\|"), kept))
+
+
+def write_fault_table() -> None:
+    if not _ROWS:
+        return
+    lines = ["| area | tried | the service answered | kept |", "|---|---|---|---|"]
+    lines += [f"| {a} | {c} | {t} | {k} |" for _, a, c, t, k in sorted(_ROWS, key=lambda r: r[0])]
+    FAULT_TABLE.parent.mkdir(parents=True, exist_ok=True)
+    FAULT_TABLE.write_text("\n".join(lines) + "\n")

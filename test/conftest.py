@@ -15,3 +15,9 @@ def panda():
     from aa_core.embodiment import load_embodiment
 
     return load_embodiment("franka_panda")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    from aa_testing import write_fault_table
+
+    write_fault_table()

@@ -207,20 +207,8 @@ def test_cancelling_annotate_stops_the_work(ros):
     assert max(f for _, f in stages) < 0.7
 
 
-def test_bad_requests_fail_cleanly_and_the_graph_keeps_serving(ros, tmp_path):
-    missing = tmp_path / "no_such_mug.urdf"
-    r = _call(ros, missing)
-    assert not r.success and "not found" in r.message and "no_such_mug.urdf" in r.message
-    broken = tmp_path / "broken.obj"
-    broken.write_bytes(b"\x00\x01 not a mesh")
-    r = _call(ros, broken)
-    assert not r.success and "broken.obj" in r.message
-    r = _call(ros, MUG_URDF, skills=("juggling",))
-    assert not r.success and "unknown skill" in r.message
-    r = _call(ros, MUG_URDF, embodiment="no_robot")
-    assert not r.success and "unknown embodiment 'no_robot'" in r.message
-    r = _call(ros, MUG_URDF, budget=10_000_000)
-    assert not r.success and "exceeds" in r.message
+def test_the_request_budget_bounds_the_original_candidates(ros):
+    # bad assets and requests are tried in test_hostile_inputs.py
     r = _call(ros, MUG_URDF, budget=200, seed=5)
     assert r.success, r.message
     assert sum(_originals(b) for b in r.banks) == 200
