@@ -38,7 +38,7 @@ from aa_ros.bag import BagWriter
 from aa_ros.conversions import (anchor_from_msg, asset_from_msg, bank_msg, candidates_from_msg,
                                 candidates_msg, cloud_from_msg, keypoint_from_msg, part_from_msg,
                                 region_from_msg)
-from aa_ros.spin import finish_goal, run_node
+from aa_ros.spin import Work, finish_goal, run_node
 
 from .markers import bank_markers
 from .validator_pool import Cancelled, PoolError, ValidatorPool
@@ -48,7 +48,6 @@ IMPLEMENTED_SKILLS = tuple(GENERATORS)
 # Skills whose validated candidates are perturbed and copied about symmetry axes.
 AUGMENTED_SKILLS = ("grasp",)
 OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
-SHUTDOWN_GRACE = 10.0      # s a stopping node waits for running requests to close their bags
 
 
 @dataclass(frozen=True)
@@ -75,8 +74,8 @@ class CandidateNode(Node):
         self._group = ReentrantCallbackGroup()
         self._slots = threading.BoundedSemaphore(self.cfg.max_concurrent)
         self._admitted = 0                   # requests running or waiting for a slot
-        self._admit_lock = threading.Condition()
-        self._stopping = threading.Event()
+        self._admit_lock = threading.Lock()
+        self.work = Work()                   # run_node stops it gracefully on SIGTERM
         # every admitted request may hold a thread; the pool's and the stages' answers need more
         self.executor_threads = self.cfg.max_concurrent + self.cfg.max_queued + 4
         self._core_log = logging.getLogger("aa_candidate_node")
@@ -124,7 +123,7 @@ class CandidateNode(Node):
     # ------------------------------------------------------------ entry points
 
     def _on_service(self, request, response):
-        result = self._run(request, feedback=lambda **_: None, cancelled=self._stopping.is_set)
+        result = self._run(request, feedback=lambda **_: None, cancelled=self.work.stopping.is_set)
         response.success, response.message = result.success, result.message
         response.banks, response.bag_path = result.banks, result.bag_path
         response.annotation = result.annotation
@@ -136,12 +135,16 @@ class CandidateNode(Node):
             goal_handle.publish_feedback(fb)
 
         result = self._run(goal_handle.request, feedback,
-                           lambda: goal_handle.is_cancel_requested or self._stopping.is_set())
+                           lambda: goal_handle.is_cancel_requested or self.work.stopping.is_set())
         return finish_goal(goal_handle, result)
 
     # ------------------------------------------------------------ pipeline
 
     def _run(self, request, feedback, cancelled) -> Annotate.Result:
+        with self.work.request():
+            return self._admit_and_run(request, feedback, cancelled)
+
+    def _admit_and_run(self, request, feedback, cancelled) -> Annotate.Result:
         result = Annotate.Result()
         try:
             skills, emb, budget = self._check_request(request)
@@ -192,18 +195,9 @@ class CandidateNode(Node):
     def _leave(self) -> None:
         with self._admit_lock:
             self._admitted -= 1
-            self._admit_lock.notify_all()
 
     def _cancel_message(self) -> str:
-        return "cancelled: the coordinator is shutting down" if self._stopping.is_set() else "cancelled"
-
-    def destroy_node(self):
-        # SIGTERM: stop every request at its next check and let it finish writing its bag
-        self._stopping.set()
-        with self._admit_lock:
-            if not self._admit_lock.wait_for(lambda: self._admitted == 0, timeout=SHUTDOWN_GRACE):
-                self.get_logger().warning(f"{self._admitted} requests still running at shutdown")
-        super().destroy_node()
+        return "cancelled: the coordinator is shutting down" if self.work.stopping.is_set() else "cancelled"
 
     def _check_request(self, request):
         skills = list(dict.fromkeys(request.skills)) or list(IMPLEMENTED_SKILLS)

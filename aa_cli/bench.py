@@ -82,9 +82,9 @@ def cmd_bench(args) -> int:
     bound = measure_bound(args.embodiment or "franka_panda")
     sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
                      f"{args.validators} validators\n")
-    with GraphSession(args, rollouts=args.rollouts > 0) as session:
+    with GraphSession(args, rollouts=args.rollouts > 0, inputs=assets) as session:
         t0 = time.monotonic()
-        reports = BatchRunner(session.client, args, assets).run()
+        reports = BatchRunner(session, args, assets).run()
         wall = time.monotonic() - t0
         rollout_lines, rollout_json = (rollout_bench(session, args, reports) if args.rollouts > 0 else ([], {}))
     pairs = [p for r in reports for p in r.pop("_pairs")]
@@ -146,7 +146,7 @@ def rollout_bench(session, args, reports) -> tuple:
     from aa_ros.bag import read_messages
     from aa_ros.conversions import rollout_from_msg
 
-    from .main import _collect_rollouts
+    from .main import GoalLost, _collect_rollouts
 
     skill = "grasp" if "grasp" in args.skills else args.skills[0]
     rollouts = {"bank": [], "baseline": []}
@@ -157,7 +157,11 @@ def rollout_bench(session, args, reports) -> tuple:
             continue
         goal = CollectRollouts.Goal(bag_path=r["bag_path"], skill=skill, embodiment=args.embodiment or "",
                                     episodes=args.rollouts, seed=args.seed, baseline=True)
-        _, result = _collect_rollouts(session.rollout_client, goal)
+        try:
+            _, result = _collect_rollouts(session, goal, r["asset"])
+        except GoalLost as exc:
+            failures.append((r["asset"], str(exc)))
+            continue
         if not result.success:
             failures.append((r["asset"], result.message))
             continue

@@ -1,26 +1,36 @@
-"""Start and stop the node processes of the graph on one ROS domain."""
+"""Start, supervise and stop the node processes of the graph on one ROS domain."""
 from __future__ import annotations
 
+import collections
 import os
 import pathlib
 import random
 import signal
 import subprocess
 import sys
+import threading
 import time
-from typing import List, Optional
+from typing import Callable, Deque, Iterable, List, Optional
 
 from aa_core.embodiment import CONFIG_DIR
 
 NODE_MODULES = ("aa_vl_node.node", "aa_optimizer_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
 # nodes that write bags and take the graph's output_dir
 RECORDING_NODES = ("aa_candidate_node.node", "aa_rollout_node.node")
+# nodes that open asset files and take the graph's asset_roots
+ASSET_READING_NODES = ("aa_vl_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
 ROLLOUT_MODULE = "aa_rollout_node.node"
 VALIDATOR_MODULE = "aa_validator_node.node"
 
+# A node that dies more than MAX_RESTARTS times within RESTART_WINDOW s is given up on:
+# it is broken (bad config, a crash at start), not unlucky.
+MAX_RESTARTS = 5
+RESTART_WINDOW = 60.0
+SUPERVISE_EVERY = 0.5  # s between checks of the supervisor thread
+
 
 def _die_with_parent() -> None:
-    """Child-side: get SIGTERM when the launching process dies, even by SIGKILL."""
+    """Child-side: get SIGTERM when the launching thread dies, even by SIGKILL."""
     import ctypes
 
     PR_SET_PDEATHSIG = 1
@@ -32,18 +42,56 @@ def random_domain() -> int:
     return random.SystemRandom().randint(1, 101)
 
 
+def exit_text(returncode: int) -> str:
+    """``-9`` as "signal SIGKILL", ``1`` as "code 1"."""
+    if returncode < 0:
+        try:
+            return f"signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"signal {-returncode}"
+    return f"code {returncode}"
+
+
+def yaml_string_list(items: Iterable[str]) -> str:
+    """A ROS parameter value (YAML flow sequence) of strings, each single-quoted.
+
+    Single quotes keep spaces, commas, ``#`` and ``:`` literal; a quote inside is doubled.
+    """
+    return "[" + ", ".join("'" + str(s).replace("'", "''") + "'" for s in items) + "]"
+
+
+class _Member:
+    """One node process of the graph, and what it takes to start it again."""
+
+    def __init__(self, module: str, name: str, cmd: List[str]):
+        self.module, self.name, self.cmd = module, name, cmd
+        self.proc: Optional[subprocess.Popen] = None
+        self.restarts = 0
+        self.exits: Deque[float] = collections.deque()  # monotonic times of unexpected exits
+        self.given_up = False
+
+
 class Graph:
     """The node processes, each its own Python process talking over DDS.
 
     ``rollout_workers`` is the number of PyBullet worker processes the
     rollout node owns (it starts them itself); ``prestart_rollouts`` has it
-    start them with the node instead of at its first goal.
+    start them with the node instead of at its first goal. ``asset_roots``
+    are the folders the nodes may read assets (and bags) from; empty: any
+    readable path.
+
+    A node process that exits while the graph is not stopping is restarted
+    with the same command line (like ros2 launch's ``respawn``), by
+    :meth:`supervise` or the thread :meth:`start_supervisor` runs; one that
+    keeps dying is given up on. A dead process's ``Popen`` stays inspectable;
+    its replacement is a new object in :attr:`procs`.
     """
 
     def __init__(self, domain: int, validators: int, output_dir: pathlib.Path,
                  config_dir: pathlib.Path = CONFIG_DIR, log_dir: Optional[pathlib.Path] = None,
                  extra_params: Optional[List[str]] = None, rollout_workers: int = 2,
-                 prestart_rollouts: bool = False):
+                 prestart_rollouts: bool = False, asset_roots: Iterable = (),
+                 log: Optional[Callable[[str], None]] = None):
         self.domain = domain
         self.validators = validators
         self.rollout_workers = rollout_workers
@@ -52,7 +100,16 @@ class Graph:
         self.config_dir = pathlib.Path(config_dir).resolve()
         self.log_dir = log_dir
         self.extra_params = extra_params or []
-        self.procs: List[subprocess.Popen] = []
+        self.asset_roots = [str(pathlib.Path(r).expanduser().resolve()) for r in asset_roots]
+        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.members: List[_Member] = self._members()
+        self._lock = threading.Lock()  # supervise() against stop()
+        self._stopping = False
+        self._supervisor: Optional[threading.Thread] = None
+
+    @property
+    def procs(self) -> List[subprocess.Popen]:
+        return [m.proc for m in self.members if m.proc is not None]
 
     def env(self) -> dict:
         env = dict(os.environ)
@@ -62,45 +119,124 @@ class Graph:
         env["PYTHONUNBUFFERED"] = "1"
         return env
 
-    def _spawn(self, module: str, name: str, params: List[str]) -> None:
-        cmd = [sys.executable, "-m", module, "--ros-args",
-               "--params-file", str(self.config_dir / "common.yaml"),
-               "-p", f"config_dir:={self.config_dir}", *params, *self.extra_params]
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f"{name}.log", "ab")
-        else:
-            out = subprocess.DEVNULL
-        self.procs.append(subprocess.Popen(cmd, env=self.env(), stdout=out, stderr=subprocess.STDOUT,
-                                           start_new_session=True, preexec_fn=_die_with_parent))
+    def _command(self, module: str, params: List[str]) -> List[str]:
+        return [sys.executable, "-m", module, "--ros-args",
+                "--params-file", str(self.config_dir / "common.yaml"),
+                "-p", f"config_dir:={self.config_dir}", *params, *self.extra_params]
 
-    def start(self) -> "Graph":
+    def _members(self) -> List[_Member]:
+        members = []
         for module in NODE_MODULES:
             params = ["-p", f"output_dir:={self.output_dir}"] if module in RECORDING_NODES else []
+            if module in ASSET_READING_NODES and self.asset_roots:
+                params += ["-p", f"asset_roots:={yaml_string_list(self.asset_roots)}"]
             if module == ROLLOUT_MODULE:
                 params += ["-p", f"rollout_workers:={self.rollout_workers}",
                            "-p", f"prestart_workers:={'true' if self.prestart_rollouts else 'false'}"]
-            self._spawn(module, module.split(".")[0], params)
+            members.append(_Member(module, module.split(".")[0], self._command(module, params)))
         for i in range(self.validators):
-            self._spawn(VALIDATOR_MODULE, f"aa_validator_{i}",
-                        ["-r", f"__node:=aa_validator_{i}", "-p", f"worker_id:=worker_{i}"])
+            members.append(_Member(VALIDATOR_MODULE, f"aa_validator_{i}", self._command(
+                VALIDATOR_MODULE, ["-r", f"__node:=aa_validator_{i}", "-p", f"worker_id:=worker_{i}"])))
+        return members
+
+    def _log_path(self, member: _Member) -> Optional[pathlib.Path]:
+        return self.log_dir / f"{member.name}.log" if self.log_dir is not None else None
+
+    def _spawn(self, member: _Member) -> None:
+        path = self._log_path(member)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            # appended to, so a restarted node's log follows the dead one's
+            with open(path, "ab") as out:
+                member.proc = subprocess.Popen(member.cmd, env=self.env(), stdout=out, stderr=subprocess.STDOUT,
+                                               start_new_session=True, preexec_fn=_die_with_parent)
+        else:
+            member.proc = subprocess.Popen(member.cmd, env=self.env(), stdout=subprocess.DEVNULL,
+                                           stderr=subprocess.STDOUT, start_new_session=True,
+                                           preexec_fn=_die_with_parent)
+
+    def start(self) -> "Graph":
+        for member in self.members:
+            self._spawn(member)
         return self
 
     def alive(self) -> bool:
+        """Every node process is running right now."""
         return all(p.poll() is None for p in self.procs)
 
-    def stop(self, timeout: float = 10.0) -> None:
-        for p in self.procs:
+    def supervise(self) -> List[str]:
+        """Restart the node processes that exited; the names of those given up on in this step."""
+        given_up = []
+        with self._lock:
+            if self._stopping:
+                return given_up
+            now = time.monotonic()
+            for m in self.members:
+                if m.given_up or m.proc is None or m.proc.poll() is None:
+                    continue
+                how = exit_text(m.proc.returncode)
+                m.exits.append(now)
+                while m.exits and now - m.exits[0] > RESTART_WINDOW:
+                    m.exits.popleft()
+                if len(m.exits) > MAX_RESTARTS:
+                    m.given_up = True
+                    given_up.append(m.name)
+                    path = self._log_path(m)
+                    self.log(f"{m.name} exited with {how}, {len(m.exits)} exits within "
+                             f"{RESTART_WINDOW:.0f} s; giving up on it "
+                             f"({'its log: ' + str(path) if path else 'run with --logs to see why'})")
+                    continue
+                m.restarts += 1
+                self.log(f"{m.name} exited with {how}; restarting (restart {m.restarts})")
+                self._spawn(m)
+        return given_up
+
+    def broken(self) -> Optional[str]:
+        """Why the graph cannot serve any more, or None.
+
+        Every node but the validators is needed; validators are a pool
+        (others may join from other hosts), so only losing all of them breaks it.
+        """
+        single = [m.name for m in self.members if m.module != VALIDATOR_MODULE and m.given_up]
+        if single:
+            return f"{', '.join(single)} could not be kept up"
+        validators = [m for m in self.members if m.module == VALIDATOR_MODULE]
+        if validators and all(m.given_up for m in validators):
+            return "no validator could be kept up"
+        return None
+
+    def start_supervisor(self) -> None:
+        """Run :meth:`supervise` in a thread until :meth:`stop`.
+
+        Restarted processes get SIGTERM when this thread ends (PDEATHSIG follows
+        the forking thread), which is only in stop(), where they are stopped anyway.
+        """
+        def loop():
+            while not self._stopping:
+                self.supervise()
+                time.sleep(SUPERVISE_EVERY)
+
+        self._supervisor = threading.Thread(target=loop, name="aa-graph-supervisor", daemon=True)
+        self._supervisor.start()
+
+    def stop(self, timeout: float = 20.0) -> None:
+        with self._lock:
+            self._stopping = True  # no restarts from here on
+        procs = self.procs
+        for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
-        for p in self.procs:
+        for p in procs:
             try:
                 p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-        self.procs.clear()
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=5.0)
+        for m in self.members:
+            m.proc = None
 
     def __enter__(self):
         return self.start()

@@ -2,7 +2,7 @@
 
     aa annotate ASSET... [--skills grasp] [--embodiment franka_panda] [--out DIR] [--seed N] [--json]
     aa rollout BAG_OR_ASSET [--episodes N] [--seed S] [--baseline] [--workers W] [--json]
-    aa up [--domain N] [--validators N]
+    aa up [--domain N] [--validators N] [--asset-root DIR]...
     aa bank BAG
     aa replay BAG
 """
@@ -28,6 +28,12 @@ from .summary import (annotation_summary, figures_json, format_annotation, forma
 GRAPH_START_TIMEOUT = 60.0
 # s after a goal's last feedback (fraction 1) before its result is requested again
 RESULT_RETRY_AFTER = 30.0
+# s a goal may go without any process of the server that accepted it on the graph before it
+# counts as lost (a restarted node is back in a few seconds)
+SERVER_GONE_TIMEOUT = 60.0
+# s between result requests to a server that replaced the one holding a goal: a request sent
+# before the new server's endpoints are matched is dropped by DDS, not queued
+REASK_EVERY = 5.0
 
 
 def expand_assets(items) -> list:
@@ -54,19 +60,162 @@ def _progress(line: str) -> None:
     sys.stderr.flush()
 
 
+class GoalLost(RuntimeError):
+    """A goal that will get no result: rejected, or its server went away while it ran."""
+
+
+class ServerWatch:
+    """The processes serving an action, told apart by the GIDs of their status publishers.
+
+    A restarted server is a new process with new GIDs; a server that drops out
+    of discovery for a while (a loaded machine) comes back with the same ones.
+    """
+
+    def __init__(self, node, action_name: str, refresh: float = 0.5):
+        self.node, self.topic, self.refresh = node, f"{action_name}/_action/status", refresh
+        self._gids, self._at = frozenset(), -math.inf
+
+    def servers(self) -> frozenset:
+        now = time.monotonic()
+        if now - self._at > self.refresh:
+            self._gids = frozenset(bytes(i.endpoint_gid) for i in self.node.get_publishers_info_by_topic(self.topic))
+            self._at = now
+        return self._gids
+
+
+class TrackedGoal:
+    """A goal and its result, from an action server that may die or be restarted meanwhile.
+
+    rclpy's ActionServer answers a result request for a goal id it does not
+    hold with STATUS_UNKNOWN at once, and a restarted server holds none of the
+    old goals. So once every server process that could hold the goal has left
+    the graph, the result is asked again of the servers there now:
+    STATUS_UNKNOWN, or no answer for SERVER_GONE_TIMEOUT s, means it is lost.
+
+    ``server`` and ``doing`` name the server and the request in messages
+    ("the coordinator", "annotating mug.urdf").
+    """
+
+    def __init__(self, client, watch: ServerWatch, goal, feedback_callback, server: str, doing: str):
+        self.watch, self.server, self.doing = watch, server, doing
+        self.holders = watch.servers()  # the holder is one of these, or answers the goal request
+        self.handle = None
+        self.results = []  # get_result futures: the first request and the ones asked again
+        self.finished_at = None  # when feedback said fraction 1
+        self.gone_since = None
+        self.asked_at = -math.inf
+
+        def on_feedback(msg):
+            if msg.feedback.fraction >= 1.0 and self.finished_at is None:
+                self.finished_at = time.monotonic()
+            feedback_callback(msg)
+
+        self.sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+
+    def _ask(self, now: float) -> None:
+        self.asked_at = now
+        self.results.append(self.handle.get_result_async())
+
+    def poll(self):
+        """The GetResult response (``.status``, ``.result``) once there is one, else None.
+
+        Raises
+        ------
+        GoalLost
+            The server rejected the goal, or it went away with it.
+        """
+        from action_msgs.msg import GoalStatus
+
+        now = time.monotonic()
+        if self.handle is None and self.sent.done():
+            self.handle = self.sent.result()
+            if not self.handle.accepted:
+                raise GoalLost(f"{self.server} rejected the request")
+            self.holders |= self.watch.servers()
+            self._ask(now)
+        for future in self.results:
+            if future.done():
+                response = future.result()
+                if response.status == GoalStatus.STATUS_UNKNOWN:
+                    raise GoalLost(f"{self.server} went away (restarted?) while {self.doing}; the request was lost")
+                return response
+        current = self.watch.servers()
+        if self.holders & current:
+            self.gone_since = None
+        else:
+            self.gone_since = self.gone_since or now
+            if now - self.gone_since > SERVER_GONE_TIMEOUT:
+                why = ("the new one did not answer for it" if current else "it did not come back")
+                raise GoalLost(f"{self.server} went away (restarted?) while {self.doing} and {why} within "
+                               f"{SERVER_GONE_TIMEOUT:.0f} s; the request was lost")
+            if self.handle is not None and current and now - self.asked_at > REASK_EVERY:
+                self._ask(now)
+        finished = self.finished_at is not None and now - self.finished_at > RESULT_RETRY_AFTER
+        if self.handle is not None and finished:
+            # The server said it was done, but its answer has not come. A reply is not
+            # resent once DDS has lost it (a client dropped from discovery on a loaded
+            # machine); the server keeps the result, so ask for it again.
+            self.finished_at = now
+            sys.stderr.write(f"\n{self.doing}: no result {RESULT_RETRY_AFTER:.0f} s after it finished; "
+                             "asking again\n")
+            self._ask(now)
+        return None
+
+
+def _asset_folders(inputs) -> list:
+    """The folders of the assets and bags a command was given, and of the assets a bag's banks name."""
+    from aa_core.asset_roots import file_uri_path
+    from aa_core.errors import AssetError
+    from aa_ros import qos
+    from aa_ros.bag import read_messages
+
+    folders = []
+    for item in inputs:
+        path = pathlib.Path(item).expanduser().resolve()
+        bag = _as_bag(item)
+        if bag is None:
+            folders.append(path.parent)
+            continue
+        folders.append(bag if bag.is_dir() else bag.parent)
+        for _, _, _, msg in read_messages(str(bag), topics=[qos.BANK_TOPIC]):
+            try:
+                folders.append(file_uri_path(msg.asset_uri).resolve().parent)
+            except AssetError:  # not a local file: nothing to allow
+                pass
+    return folders
+
+
+def private_asset_roots(args, inputs) -> list:
+    """The asset roots of a graph a command starts for itself.
+
+    The folders of its ``inputs`` (assets, bags), pybullet_data's, ``--out``
+    (the graph reads back the bags it writes) and every ``--asset-root``;
+    folders that do not exist are left out (their assets fail as unreadable).
+    """
+    import pybullet_data
+
+    folders = [*_asset_folders(inputs), pathlib.Path(pybullet_data.getDataPath()), pathlib.Path(args.out),
+               *(pathlib.Path(r) for r in args.asset_root or [])]
+    resolved = (f.expanduser().resolve() for f in folders)
+    return [str(f) for f in dict.fromkeys(resolved) if f.is_dir()]
+
+
 class GraphSession:
     """An rclpy client on ``domain`` with action clients, and a private graph if none runs there.
 
     ``annotate``/``rollouts`` say which action servers the command needs: a
     graph on ``--domain`` is used when it serves them; otherwise a private graph
     is started (its rollout node starting its workers right away when
-    ``rollouts``) and waited for.
+    ``rollouts``), supervised (a node that dies is restarted) and waited for.
+    ``inputs`` are the assets and bags the command reads: a private graph may
+    read their folders (see :func:`private_asset_roots`).
     """
 
-    def __init__(self, args, annotate: bool = True, rollouts: bool = False):
+    def __init__(self, args, annotate: bool = True, rollouts: bool = False, inputs=()):
         self.args = args
         self.annotate = annotate
         self.rollouts = rollouts
+        self.inputs = list(inputs)
         self.domain = args.domain if args.domain is not None else random_domain()
         self.out_dir = pathlib.Path(args.out).resolve()
         self.graph = None
@@ -102,6 +251,8 @@ class GraphSession:
         self.node = rclpy.create_node("aa_cli")
         self.client = SerialActionClient(self.node, Annotate, qos.ANNOTATE_ACTION)
         self.rollout_client = SerialActionClient(self.node, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION)
+        self.annotate_watch = ServerWatch(self.node, qos.ANNOTATE_ACTION)
+        self.rollout_watch = ServerWatch(self.node, qos.COLLECT_ROLLOUTS_ACTION)
         wanted = [(c, name) for c, name, want in ((self.client, qos.ANNOTATE_ACTION, self.annotate),
                                                   (self.rollout_client, qos.COLLECT_ROLLOUTS_ACTION, self.rollouts))
                   if want]
@@ -130,20 +281,30 @@ class GraphSession:
             if not all(found):
                 sys.stderr.write(f"starting the graph on ROS domain {self.domain} "
                                  f"({self.args.validators} validators)\n")
+                self.out_dir.mkdir(parents=True, exist_ok=True)  # an asset root must exist
                 self.graph = Graph(self.domain, self.args.validators, self.out_dir,
                                    log_dir=self.out_dir / "logs" if self.args.logs else None,
                                    rollout_workers=getattr(self.args, "workers", None) or 2,
-                                   prestart_rollouts=self.rollouts).start()
+                                   prestart_rollouts=self.rollouts,
+                                   asset_roots=private_asset_roots(self.args, self.inputs),
+                                   log=_log_line).start()
+                self.graph.start_supervisor()
                 deadline = time.monotonic() + GRAPH_START_TIMEOUT
                 for c in needed:
                     while not c.wait_for_server(timeout_sec=0.5):
-                        if not self.graph.alive() or time.monotonic() > deadline:
-                            raise RuntimeError("the graph did not come up (run with --logs to see why)")
+                        broken = self.graph.broken()
+                        if broken or time.monotonic() > deadline:
+                            raise RuntimeError(f"the graph did not come up ({broken or 'timed out'}; "
+                                               "run with --logs to see why)")
                 if self.annotate:
                     _wait_for_validators(self.node, deadline)
-            elif self.rollouts and getattr(self.args, "workers", None) is not None:
-                sys.stderr.write(f"using the graph running on ROS domain {self.domain}; "
-                                 "--workers applies to graphs this command starts\n")
+            else:
+                ignored = [flag for flag, used in
+                           (("--workers", self.rollouts and getattr(self.args, "workers", None) is not None),
+                            ("--asset-root", getattr(self.args, "asset_root", None))) if used]
+                if ignored:
+                    sys.stderr.write(f"using the graph running on ROS domain {self.domain}; "
+                                     f"{' and '.join(ignored)} apply to graphs this command starts\n")
         except BaseException:
             self.__exit__()
             raise
@@ -161,6 +322,12 @@ class GraphSession:
         rclpy.try_shutdown()
 
 
+def _log_line(line: str) -> None:
+    """A line on stderr that does not run into the progress line."""
+    sys.stderr.write(("\n" if sys.stderr.isatty() else "") + line + "\n")
+    sys.stderr.flush()
+
+
 def cmd_annotate(args) -> int:
     from aa_core.metrics import format_rows, skill_rows
 
@@ -173,9 +340,9 @@ def cmd_annotate(args) -> int:
         print("error: no assets given", file=sys.stderr)
         return 2
     try:
-        with GraphSession(args) as session:
+        with GraphSession(args, inputs=assets) as session:
             t0 = time.monotonic()
-            reports = BatchRunner(session.client, args, assets).run()
+            reports = BatchRunner(session, args, assets).run()
             wall = time.monotonic() - t0
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -198,10 +365,15 @@ def cmd_annotate(args) -> int:
 
 
 class BatchRunner:
-    """Keeps up to ``--parallel`` annotate goals in flight and shows one progress line."""
+    """Keeps up to ``--parallel`` annotate goals in flight and shows one progress line.
 
-    def __init__(self, client, args, assets):
-        self.client, self.args, self.assets = client, args, assets
+    A goal is sent only while the coordinator is on the graph; one whose
+    coordinator goes away is reported failed (see :class:`TrackedGoal`) and
+    the batch goes on once a coordinator is back.
+    """
+
+    def __init__(self, session, args, assets):
+        self.client, self.watch, self.args, self.assets = session.client, session.annotate_watch, args, assets
         self.status = {}
         self.finished = 0
         self._last_draw = 0.0
@@ -223,10 +395,12 @@ class BatchRunner:
 
         queue = list(enumerate(self.assets))
         inflight = {}
-        finished_at = {}
         reports = [None] * len(self.assets)
+        no_server_since = None
         while queue or inflight:
-            while queue and len(inflight) < max(1, self.args.parallel):
+            now = time.monotonic()
+            ready = self.client.server_is_ready()
+            while queue and ready and len(inflight) < max(1, self.args.parallel):
                 i, asset = queue.pop(0)
                 path = pathlib.Path(asset).expanduser()
                 name = path.name
@@ -235,40 +409,35 @@ class BatchRunner:
                                      seed=self.args.seed, candidate_budget=self.args.budget)
                 self.status[name] = ("queued", 0.0)
 
-                def on_feedback(msg, name=name, i=i):
+                def on_feedback(msg, name=name):
                     self.status[name] = (msg.feedback.stage, msg.feedback.fraction)
-                    if msg.feedback.fraction >= 1.0:
-                        finished_at.setdefault(i, time.monotonic())
                     self._draw()
 
-                inflight[i] = (asset, name, self.client.send_goal_async(goal, feedback_callback=on_feedback),
-                               None)
-            for i, (asset, name, sent, result_future) in list(inflight.items()):
-                if result_future is None and sent.done():
-                    handle = sent.result()
-                    if not handle.accepted:
-                        reports[i] = self._report(asset, False, "goal rejected", None)
-                        del inflight[i]
-                        self.status.pop(name, None)
-                        self.finished += 1
+                inflight[i] = (asset, name, TrackedGoal(self.client, self.watch, goal, on_feedback,
+                                                        "the coordinator", f"annotating {asset}"))
+            if queue and not inflight and not ready:
+                no_server_since = no_server_since or now
+                if now - no_server_since > SERVER_GONE_TIMEOUT:
+                    for i, asset in queue:
+                        reports[i] = self._report(asset, False, f"no coordinator on the graph for "
+                                                  f"{SERVER_GONE_TIMEOUT:.0f} s; not annotated", None)
+                    queue.clear()
+            else:
+                no_server_since = None
+            for i, (asset, name, tracked) in list(inflight.items()):
+                try:
+                    response = tracked.poll()
+                except GoalLost as exc:
+                    reports[i] = self._report(asset, False, str(exc), None)
+                else:
+                    if response is None:
                         continue
-                    inflight[i] = (asset, name, sent, handle.get_result_async())
-                elif (result_future is not None and not result_future.done() and i in finished_at
-                      and time.monotonic() - finished_at[i] > RESULT_RETRY_AFTER):
-                    # The server said it was done, but its answer has not come. A reply is not
-                    # resent once DDS has lost it (a client dropped from discovery on a loaded
-                    # machine); the server keeps the result, so ask for it again.
-                    finished_at[i] = time.monotonic()
-                    sys.stderr.write(f"\n{name}: no result {RESULT_RETRY_AFTER:.0f} s after it finished; "
-                                     "asking again\n")
-                    inflight[i] = (asset, name, sent, sent.result().get_result_async())
-                elif result_future is not None and result_future.done():
-                    result = result_future.result().result
+                    result = response.result
                     reports[i] = self._report(asset, bool(result.success), result.message, result)
-                    del inflight[i]
-                    self.status.pop(name, None)
-                    self.finished += 1
-                    self._draw(force=True)
+                del inflight[i]
+                self.status.pop(name, None)
+                self.finished += 1
+                self._draw(force=True)
             time.sleep(0.02)
         if sys.stderr.isatty():
             sys.stderr.write("\n")
@@ -299,22 +468,32 @@ def _wait_for_validators(node, deadline):
         time.sleep(0.2)
 
 
+def up_asset_roots(args) -> list:
+    """``aa up``'s asset roots: every ``--asset-root``, else the working directory and pybullet_data's."""
+    import pybullet_data
+
+    return args.asset_root or [os.getcwd(), pybullet_data.getDataPath()]
+
+
 def cmd_up(args) -> int:
+    """Run the graph until SIGINT/SIGTERM, restarting nodes that die; 1 if it cannot be kept up."""
     domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
     graph = Graph(domain, args.validators, pathlib.Path(args.out),
                   log_dir=pathlib.Path(args.out) / "logs" if args.logs else None,
-                  rollout_workers=args.workers)
+                  rollout_workers=args.workers, asset_roots=up_asset_roots(args))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     graph.start()
     print(f"graph up on ROS domain {domain}: {len(graph.procs)} processes "
           f"({args.validators} validators; the rollout node runs {args.workers} workers); "
-          f"bags under {graph.output_dir}; Ctrl-C stops", flush=True)
+          f"bags under {graph.output_dir}; assets from {', '.join(graph.asset_roots)}; Ctrl-C stops", flush=True)
     code = 0
     while not stop.wait(0.5):
-        if not graph.alive():
-            print("a node process exited; stopping the graph", file=sys.stderr)
+        graph.supervise()
+        broken = graph.broken()
+        if broken:
+            print(f"{broken}; stopping the graph", file=sys.stderr, flush=True)
             code = 1
             break
     graph.stop()
@@ -380,9 +559,9 @@ def cmd_rollout(args) -> int:
     args.skills, args.parallel = [args.skill], 1
     annotated = None
     try:
-        with GraphSession(args, annotate=bag is None, rollouts=True) as session:
+        with GraphSession(args, annotate=bag is None, rollouts=True, inputs=[args.target]) as session:
             if bag is None:
-                (annotated,) = BatchRunner(session.client, args, [args.target]).run()
+                (annotated,) = BatchRunner(session, args, [args.target]).run()
                 annotated.pop("_pairs", None)
                 annotated.pop("grasps", None)  # every retained grasp: `aa annotate --json` has them
                 table = annotated.pop("_table", None)
@@ -404,7 +583,7 @@ def cmd_rollout(args) -> int:
                                         asset_uri="" if bag is not None else asset_uri, skill=args.skill,
                                         embodiment=args.embodiment or "", episodes=args.episodes,
                                         seed=args.seed, baseline=args.baseline)
-            status, result = _collect_rollouts(session.rollout_client, goal)
+            status, result = _collect_rollouts(session, goal, args.target)
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -431,38 +610,35 @@ def cmd_rollout(args) -> int:
     return 0 if result.success else 1
 
 
-def _collect_rollouts(client, goal):
-    """Send a CollectRollouts goal, show its feedback, return (status, result); Ctrl-C cancels it."""
+def _collect_rollouts(session, goal, target: str):
+    """Send a CollectRollouts goal on ``target``, show its feedback, return (status, result).
+
+    Ctrl-C cancels it. Raises GoalLost when it is rejected or the rollout node goes away with it.
+    """
     def on_feedback(msg):
         f = msg.feedback
         _progress(f"rollouts: {f.episodes_done}/{f.episodes_total} episodes ({100 * f.fraction:.0f}%), "
                   f"{f.policy} successes {f.successes}")
 
-    sent = client.send_goal_async(goal, feedback_callback=on_feedback)
-    handle = None
+    tracked = TrackedGoal(session.rollout_client, session.rollout_watch, goal, on_feedback,
+                          "the rollout node", f"collecting rollouts on {target}")
     try:
-        while not sent.done():
-            time.sleep(0.05)
-        handle = sent.result()
-        if not handle.accepted:
-            raise RuntimeError("the rollout goal was rejected")
-        future = handle.get_result_async()
-        while not future.done():
+        while (answer := tracked.poll()) is None:
             time.sleep(0.05)
     except KeyboardInterrupt:
-        if handle is None:
+        if tracked.handle is None:
             raise
         sys.stderr.write("\ncancelling the collection\n")
-        handle.cancel_goal_async()
-        future = handle.get_result_async()
+        tracked.handle.cancel_goal_async()
+        future = tracked.handle.get_result_async()
         deadline = time.monotonic() + 60.0
         while not future.done():
             if time.monotonic() > deadline:
                 raise RuntimeError("the rollout node did not answer the cancel")
             time.sleep(0.05)
+        answer = future.result()
     if sys.stderr.isatty():
         sys.stderr.write("\n")
-    answer = future.result()
     return answer.status, answer.result
 
 
@@ -530,6 +706,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     cores = os.cpu_count() or 1
+    private_roots = ("folder a graph this command starts may read assets and bags from (repeatable); "
+                     "it reads nothing outside its roots. Its roots: the folders of the given assets and "
+                     "bags, pybullet_data's folder, --out, and these")
 
     a = sub.add_parser("annotate", help="annotate assets and write one bag per asset")
     a.add_argument("assets", nargs="+",
@@ -547,6 +726,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--parallel", type=int, default=2,
                    help="assets annotated at once, sharing the validator pool (default 2)")
     a.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
+    a.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     a.set_defaults(func=cmd_annotate)
 
     u = sub.add_parser("up", help="run the graph until stopped")
@@ -555,6 +735,9 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", default="annotations")
     u.add_argument("--logs", action="store_true")
     u.add_argument("--workers", type=int, default=2, help="rollout worker processes (default 2)")
+    u.add_argument("--asset-root", action="append", metavar="DIR",
+                   help="folder the nodes may read assets and bags from (repeatable); a file outside "
+                        "every root is refused (default: the working directory and pybullet_data's folder)")
     u.set_defaults(func=cmd_up)
 
     ro = sub.add_parser("rollout", help="execute an asset's bank candidates on the full arm and record rollouts")
@@ -576,6 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ROS domain of a running graph (default: start a private graph on a random domain)")
     ro.add_argument("--validators", type=int, default=cores, help=f"validator processes (default {cores})")
     ro.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
+    ro.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     ro.set_defaults(func=cmd_rollout)
 
     b = sub.add_parser("bank", help="summarise the banks in a bag")
@@ -599,6 +783,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="then execute each asset's bank on the full arm for N episodes, "
                          "against the no-annotation baseline on the same scenes (0: skip)")
     bn.add_argument("--workers", type=int, default=None, help="rollout worker processes (default 2)")
+    bn.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     bn.set_defaults(func=_bench, json=False)
 
     r = sub.add_parser("replay", help="republish a bag's banks, annotations, markers and rollouts on their topics")
@@ -617,6 +802,10 @@ def main(argv=None) -> int:
     if getattr(args, "workers", None) is not None and args.workers < 1:
         print("error: --workers must be >= 1", file=sys.stderr)
         return 2
+    for root in getattr(args, "asset_root", None) or []:
+        if not pathlib.Path(root).expanduser().is_dir():
+            print(f"error: --asset-root {root}: not a folder", file=sys.stderr)
+            return 2
     try:
         return args.func(args)
     except BrokenPipeError:  # output piped into head / less that closed early

@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import re
 from typing import Dict, Iterable, List, Optional, Sequence
 
+from aa_core.errors import ConfigError
 from aa_core.schema import Anchor, AffordanceRegion, Bank, Keypoint, Part
 
 
@@ -94,9 +96,37 @@ def prune_bank(bank: Bank, dropped: Iterable[str], note: str) -> Optional[Bank]:
 
 
 def bag_name(asset_name: str, seed: int, stamp: str) -> str:
-    """``<asset name>-rollouts-seed<seed>-<stamp>``, the asset name made safe for a path."""
+    """``<asset name>-rollouts-seed<seed>-<stamp>``, the asset name made safe for a path.
+
+    Only ``[A-Za-z0-9_.-]`` survive, so no separator is left; ``..`` can
+    remain but is never the whole name, which always ends in the suffix.
+    """
     safe = re.sub(r"[^A-Za-z0-9_.-]", "_", asset_name)[:64] or "asset"
     return f"{safe}-rollouts-seed{seed}-{stamp}"
+
+
+def new_bag_dir(output_dir: pathlib.Path, asset_name: str, seed: int, stamp: str) -> pathlib.Path:
+    """A not yet existing folder directly in ``output_dir`` for a collection's bag.
+
+    ``-1``, ``-2`` ... are appended to :func:`bag_name` until the name is
+    free. ``output_dir`` is resolved; the result is checked to be its child,
+    whatever the asset name (the names come from asset files and banks that
+    clients send).
+
+    Raises
+    ------
+    ConfigError
+        The name would leave ``output_dir`` (not possible with
+        :func:`bag_name`; a guard for its future edits).
+    """
+    root = pathlib.Path(output_dir).resolve()
+    base = root / bag_name(asset_name, seed, stamp)
+    if base.parent != root or base.name in (".", ".."):
+        raise ConfigError(f"asset name {asset_name!r} gives a bag path {base} outside output_dir {root}")
+    path, k = base, 1
+    while path.exists():
+        path, k = base.with_name(f"{base.name}-{k}"), k + 1
+    return path
 
 
 def vqa_lines(pairs: Sequence[dict], collection_id: str, rollout) -> List[str]:

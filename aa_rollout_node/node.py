@@ -6,6 +6,19 @@ of PyBullet worker processes (:mod:`aa_rollout_node.workers`), publishes every
 rollout on /aa/rollouts as it arrives, records banks, rollouts and the pruned
 banks into an mcap bag, writes VQA pairs next to it and answers with the
 collection metrics.
+
+Faults: an episode whose worker dies or hangs is run again by the pool (up
+to ``episode_attempts`` tries). Each rollout is written to the bag (flushed)
+before it is published, so a node killed outright leaves every rollout a
+subscriber saw in the bag. On SIGTERM/SIGINT the running collection stops
+dispatching, its goal is aborted with a "shutting down" message, the bag is
+closed (footer written) and only then are the workers stopped. rclpy's signal
+handler shuts the context down before any of this runs, so the client
+usually does not hear the abort; the node's log and the closed bag say it.
+
+Paths: with ``asset_roots`` set, a goal's ``bag_path`` must resolve under those
+roots or ``output_dir``, and assets (the banks' ``asset_uri``) under the roots;
+assets are loaded in a child process (:func:`aa_core.isolated_loading.load_untrusted`).
 """
 from __future__ import annotations
 
@@ -24,21 +37,24 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 
-from aa_core.asset_loading import load_asset
+from aa_core.asset_roots import ANY, AssetRoots
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import AnnotateError, ConfigError
+from aa_core.isolated_loading import LoadLimits, load_untrusted
 from aa_core.schema import SKILLS
 from aa_interfaces.action import CollectRollouts
 from aa_interfaces.msg import AssetAnnotation, CandidateBank, Rollout
-from aa_ros import qos
+from aa_ros import params, qos
 from aa_ros.bag import BagWriter, read_messages
 from aa_ros.conversions import (anchor_from_msg, bank_from_msg, bank_msg, keypoint_from_msg, metrics_msg,
                                 part_from_msg, region_from_msg, rollout_msg)
-from aa_ros.spin import finish_goal, run_node
+from aa_ros.spin import Work, finish_goal, run_node
 
-from .collection import (bag_name, bank_key, banks_for, complete_part_names, latest_banks, part_names,
+from .collection import (bank_key, banks_for, complete_part_names, latest_banks, new_bag_dir, part_names,
                          prune_bank, vqa_lines)
-from .workers import RolloutPool, episode_jobs
+from .workers import EPISODE_ATTEMPTS, RolloutPool, episode_jobs
+
+SHUTTING_DOWN = "the rollout node is shutting down"
 
 
 @dataclass(frozen=True)
@@ -53,10 +69,13 @@ class RolloutConfig:
     worker_start_timeout: float
     bank_wait: float
     prestart_workers: bool
+    episode_attempts: int
+    asset_roots: AssetRoots   # empty: any readable path
+    load_limits: LoadLimits
 
 
 class Cancelled(Exception):
-    """The client cancelled the goal."""
+    """The client cancelled the goal, or the node is shutting down."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +126,13 @@ class RolloutNode(Node):
         self._annotations: Dict[str, AssetAnnotation] = {}
         self._busy = threading.Lock()     # one collection at a time: the workers are shared
         self._pool: Optional[RolloutPool] = None
+        self.work = Work()                 # run_node stops it gracefully on SIGTERM
+        self._asset_roots = self.cfg.asset_roots
+        self._bag_roots: AssetRoots = ANY
+        if self._asset_roots:
+            # a goal may also name a bag this node wrote (e.g. to collect on pruned banks)
+            self.cfg.output_dir.mkdir(parents=True, exist_ok=True)
+            self._bag_roots = AssetRoots([*self._asset_roots.roots, self.cfg.output_dir])
         self._rollout_pub = self.create_publisher(Rollout, qos.ROLLOUT_TOPIC, qos.ROLLOUT_QOS)
         self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
         self.create_subscription(CandidateBank, qos.BANK_TOPIC, self._on_bank, qos.BANK_QOS,
@@ -135,15 +161,20 @@ class RolloutNode(Node):
             max_episodes=p("max_episodes", 10000, "goals asking for more episodes per policy are refused"),
             vqa=p("vqa", True, "write VQA pairs (JSON lines) next to each rollout bag"),
             episode_timeout=p("episode_timeout", 600.0,
-                              "s an episode may take before its worker is killed and the episode failed"),
+                              "s an episode may take before its worker is killed and the episode run again"),
             worker_start_timeout=p("worker_start_timeout", 180.0, "s a worker may take to start"),
             bank_wait=p("bank_wait", 5.0,
                         "s an asset_uri goal waits for that asset's banks to arrive on the bank topic"),
             prestart_workers=p("prestart_workers", False,
                                "start the workers with the node instead of at the first goal"),
+            episode_attempts=p("episode_attempts", EPISODE_ATTEMPTS,
+                               "tries per episode when its worker dies or hangs; 1 = never re-run"),
+            asset_roots=params.asset_roots(self, "folders the assets and the goals' bags must lie in "
+                                           "(bags may also be in output_dir); empty: any readable path"),
+            load_limits=params.load_limits(self),
         )
-        if cfg.rollout_workers < 1 or cfg.max_episodes < 1:
-            raise ConfigError("rollout_workers and max_episodes must be >= 1")
+        if min(cfg.rollout_workers, cfg.max_episodes, cfg.episode_attempts) < 1:
+            raise ConfigError("rollout_workers, max_episodes and episode_attempts must be >= 1")
         if min(cfg.episode_timeout, cfg.worker_start_timeout) <= 0 or cfg.bank_wait < 0:
             raise ConfigError("episode_timeout and worker_start_timeout must be > 0, bank_wait >= 0")
         return cfg
@@ -162,10 +193,32 @@ class RolloutNode(Node):
 
     def _on_goal(self, goal_handle):
         def feedback(**fields):
-            goal_handle.publish_feedback(CollectRollouts.Feedback(**fields))
+            self._publish(goal_handle.publish_feedback, CollectRollouts.Feedback(**fields))
 
-        result = self._run(goal_handle.request, feedback, lambda: goal_handle.is_cancel_requested)
-        return finish_goal(goal_handle, result)
+        with self.work.request():
+            result = self._run(goal_handle.request, feedback,
+                               lambda: goal_handle.is_cancel_requested or self._stopping())
+            try:
+                return finish_goal(goal_handle, result)
+            except Exception as exc:
+                if not self._stopping():
+                    raise
+                # the context is gone, so the client cannot hear the end anyway
+                self.get_logger().warning(f"could not end the goal while shutting down: {exc}")
+                return result
+
+    def _stopping(self) -> bool:
+        """Told to stop (SIGINT/SIGTERM), or the context is already gone."""
+        return self.work.stopping.is_set() or not self.context.ok()
+
+    def _publish(self, publish, msg) -> None:
+        """``publish(msg)``, turning the failure of a shut-down context into Cancelled."""
+        try:
+            publish(msg)
+        except Exception:
+            if self._stopping():  # SIGTERM shut the context down under a running collection
+                raise Cancelled() from None
+            raise
 
     def _run(self, goal, feedback, cancelled) -> CollectRollouts.Result:
         result = CollectRollouts.Result()
@@ -176,7 +229,8 @@ class RolloutNode(Node):
             plan = self._check_goal(goal, cancelled)
             self._collect(plan, result, feedback, cancelled)
         except Cancelled:
-            result.success, result.message = False, "cancelled"
+            result.success = False
+            result.message = SHUTTING_DOWN if self._stopping() else "cancelled"
         except AnnotateError as exc:
             result.success, result.message = False, str(exc)
         except Exception as exc:  # a bug: answer the client instead of leaving it hanging
@@ -223,7 +277,8 @@ class RolloutNode(Node):
         candidates = tuple(rollout.ranked_candidates(banks, skill))
         if not candidates:
             raise ConfigError(f"{source}: the {skill} banks hold no candidates")
-        asset = load_asset(uris[0], logger=self._core_log)
+        # the banks' URI, not the goal's: that is the file the episodes load
+        asset = load_untrusted(uris[0], self._asset_roots, self.cfg.load_limits, logger=self._core_log)
         names = {}
         if annotation is not None:
             names = part_names([anchor_from_msg(a) for a in annotation.anchors],
@@ -236,9 +291,12 @@ class RolloutNode(Node):
                      baseline=bool(goal.baseline))
 
     def _banks_from_bag(self, bag_path: str):
-        path = pathlib.Path(bag_path).expanduser()
+        path = self._bag_roots.resolve(bag_path, "bag")
         if not path.exists():
             raise ConfigError(f"no such bag: {bag_path}")
+        if path.is_dir():  # its files too: a link in a bag folder could point anywhere
+            for f in path.iterdir():
+                self._bag_roots.check(f, "bag file")
         banks, annotations = [], []
         try:
             for topic, _, _, msg in read_messages(path, topics=(qos.BANK_TOPIC, qos.ANNOTATION_TOPIC)):
@@ -284,13 +342,14 @@ class RolloutNode(Node):
         if self._pool is None:
             self._pool = RolloutPool(embodiment, self.cfg.config_dir, self.cfg.rollout_workers,
                                      logger=self._core_log, start_timeout=self.cfg.worker_start_timeout,
-                                     episode_timeout=self.cfg.episode_timeout).start()
+                                     episode_timeout=self.cfg.episode_timeout,
+                                     max_attempts=self.cfg.episode_attempts).start()
         return self._pool
 
     def _collect(self, plan: _Plan, result, feedback, cancelled) -> None:
         _, metrics_core = _rollout_core()
         t_start = time.monotonic()
-        bag_path = self._bag_path(plan.asset.name, plan.seed)
+        bag_path = new_bag_dir(self.cfg.output_dir, plan.asset.name, plan.seed, time.strftime("%Y%m%d-%H%M%S"))
         collection_id = bag_path.name
         pool = self._pool_for(plan.emb.name)
         tracker = metrics_core.DropTracker(plan.emb.execution.drop_after)
@@ -321,6 +380,9 @@ class RolloutNode(Node):
                 for res in pool.run(plan.asset, candidates, jobs, dropped=lambda: tracker.dropped,
                                     cancelled=cancelled):
                     done += 1
+                    if res.attempts > 1:
+                        self.get_logger().warning(f"{policy} episode {res.job.episode} took {res.attempts} "
+                                                  "attempts: its worker died or hung")
                     if res.ok:
                         r = res.rollout
                         rollouts.append(r)
@@ -358,15 +420,19 @@ class RolloutNode(Node):
         self.get_logger().info(result.message)
 
     def _record(self, bag, vqa, r, collection_id, names, metrics_core) -> None:
-        """Publish one rollout, record it and write its VQA pairs."""
+        """Record one rollout, write its VQA pairs, then publish it.
+
+        Recording first (BagWriter flushes each message): a node killed at any
+        point has every rollout a subscriber received in its bag.
+        """
         now = self.get_clock().now()
         m = rollout_msg(r, now.to_msg(), collection_id=collection_id)
-        self._rollout_pub.publish(m)
         bag.write(qos.ROLLOUT_TOPIC, m, now, offered_qos_profiles=qos.ROLLOUT_QOS)
         if vqa is not None:
             lines = vqa_lines(metrics_core.vqa_pairs(r, names), collection_id, r)
             vqa.write("".join(line + "\n" for line in lines))
             vqa.flush()  # a collection cut short keeps the pairs of its finished episodes
+        self._publish(self._rollout_pub.publish, m)
 
     def _write_pruned(self, bag, plan: _Plan, dropped, collection_id) -> None:
         """Banks without the candidates execution dropped: recorded and published (latched)."""
@@ -380,17 +446,11 @@ class RolloutNode(Node):
             if pruned is None:
                 continue
             m = bank_msg(pruned, stamp.to_msg())
-            self._bank_pub.publish(m)
             bag.write(qos.BANK_TOPIC, m, stamp, offered_qos_profiles=qos.BANK_QOS)
-
-    def _bag_path(self, asset_name: str, seed: int) -> pathlib.Path:
-        base = self.cfg.output_dir.resolve() / bag_name(asset_name, seed, time.strftime("%Y%m%d-%H%M%S"))
-        path, k = base, 1
-        while path.exists():
-            path, k = base.with_name(f"{base.name}-{k}"), k + 1
-        return path
+            self._publish(self._bank_pub.publish, m)
 
     def destroy_node(self):
+        # run_node has given a running collection its grace period to close its bag
         if self._pool is not None:
             self._pool.close()
         super().destroy_node()

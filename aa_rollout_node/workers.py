@@ -13,18 +13,32 @@ keep simulating. Every episode is sent with the ``dropped`` set current at the
 moment it is dispatched.
 
 A worker that dies (a PyBullet segfault, a kill) or overruns ``episode_timeout``
-turns into an error result for the episode it held; the run goes on with the
-remaining workers and dead ones are replaced at the next :meth:`RolloutPool.run`.
-Re-dispatching the lost episode is left to a later version: the contract
-here is that the pool never hangs and never loses an episode silently.
+costs the episode it held an attempt, not the episode: the pool starts a fresh
+process in that worker's slot and puts the episode back at the head of the queue, where
+the next idle worker (a surviving one or the fresh one) runs it again - same
+job, same seed, with the ``dropped`` set current at the re-dispatch, like any
+dispatch (the lost attempt produced no rollout, so nothing depended on the set
+it was sent with). Only after ``max_attempts`` lost attempts does the episode
+become an error result. An episode the runner itself reports as failed (an
+``AnnotateError`` such as a scene that cannot be built, or a bug) is not
+re-run: that is deterministic in its seed and would fail again. A worker
+that dies between episodes, or a replacement that cannot start, leaves its
+slot empty until the next :meth:`RolloutPool.run`, so a broken setup cannot
+turn into a respawn loop.
+
+Every job of a run is answered exactly once: each dispatch carries a ticket
+the worker echoes with its result, and a result is taken only from the worker
+holding that ticket for the current run. A worker given up on is killed and
+its pipe closed, so nothing it might still have produced is read; a result
+of a cancelled run that arrives during a later one is discarded.
 
 Wire protocol, over one duplex pipe per worker::
 
     parent -> worker   ("setup", key, asset, candidates)
-                       ("episode", key, job, dropped)
+                       ("episode", key, ticket, job, dropped)
                        None                                 (exit)
     worker -> parent   ("ready", pid) | ("failed", message)    once, at start
-                       ("result", key, job, rollout, error)    per episode
+                       ("result", key, ticket, job, rollout, error)    per episode
 """
 from __future__ import annotations
 
@@ -35,6 +49,7 @@ import pathlib
 import signal
 import time
 import traceback
+from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_connections
 from typing import Callable, Collection, Dict, Iterator, List, Optional, Sequence
@@ -44,6 +59,7 @@ from aa_core.rollout_types import POLICIES, Rollout
 
 _POLL = 0.2          # s between checks of cancel, timeouts and worker liveness
 _STOP_GRACE = 5.0    # s a worker gets to exit on its own before it is terminated
+EPISODE_ATTEMPTS = 2  # tries per episode when its worker dies or hangs (1 = never re-run)
 
 
 class PoolError(AnnotateError):
@@ -67,6 +83,7 @@ class EpisodeResult:
     rollout: Optional[Rollout] = None
     error: str = ""
     worker: int = -1
+    attempts: int = 1  # dispatches it took: > 1 when a worker was lost running it
 
     @property
     def ok(self) -> bool:
@@ -141,7 +158,7 @@ def _worker_main(index: int, embodiment: str, config_dir: str, runner_path: str,
                 _, key, asset, candidates = msg
                 collections = {key: (asset, candidates)}  # only the current collection is kept
                 continue
-            _, key, job, dropped = msg
+            _, key, ticket, job, dropped = msg
             rollout, error, broken = None, "", False
             try:
                 asset, candidates = collections[key]
@@ -153,7 +170,10 @@ def _worker_main(index: int, embodiment: str, config_dir: str, runner_path: str,
                 error = f"internal error: {type(exc).__name__}: {exc}"
                 log.error("episode %s/%d failed:\n%s", job.policy, job.episode, traceback.format_exc())
                 broken = True
-            conn.send(("result", key, job, rollout, error))
+            try:
+                conn.send(("result", key, ticket, job, rollout, error))
+            except OSError:  # the parent went away mid-episode (killed): nobody wants the result
+                break
             if broken:  # rebuild the world so the next episode starts clean
                 runner.close()
                 runner = None
@@ -171,10 +191,13 @@ class _Worker:
     index: int
     process: "mp.process.BaseProcess"
     conn: "mp.connection.Connection"
+    spawned: float = 0.0             # monotonic time the process was started
     ready: bool = False
     key: Optional[int] = None        # the collection this worker has been set up with
     job: Optional[EpisodeJob] = None
     job_key: Optional[int] = None    # the run the in-flight job belongs to (stale after a cancel)
+    ticket: int = 0                  # of the in-flight dispatch; the worker echoes it with the result
+    attempt: int = 0                 # which try of its job the in-flight dispatch is
     started: float = 0.0             # monotonic time the in-flight job was sent
 
 
@@ -193,10 +216,13 @@ class RolloutPool:
         s a worker may take to import and build its runner.
     episode_timeout : float, optional
         s an episode may run before its worker is killed and the episode
-        reported as an error.
+        run again (or, out of attempts, reported as an error).
     runner : str, optional
         ``module:Class`` of the episode runner each worker builds (the
         :class:`aa_core.rollout.EpisodeRunner` contract); tests swap in fakes.
+    max_attempts : int, optional
+        Dispatches per episode when workers die or hang under it (>= 1; 1
+        turns the first loss into an error result).
 
     Notes
     -----
@@ -206,19 +232,24 @@ class RolloutPool:
     """
 
     def __init__(self, embodiment: str, config_dir, workers: int, logger: Optional[logging.Logger] = None,
-                 start_timeout: float = 180.0, episode_timeout: float = 600.0, runner: str = DEFAULT_RUNNER):
+                 start_timeout: float = 180.0, episode_timeout: float = 600.0, runner: str = DEFAULT_RUNNER,
+                 max_attempts: int = EPISODE_ATTEMPTS):
         if workers < 1:
             raise PoolError(f"rollout_workers must be >= 1, got {workers}")
+        if max_attempts < 1:
+            raise PoolError(f"episode attempts must be >= 1, got {max_attempts}")
         self.embodiment = embodiment
         self.config_dir = str(config_dir)
         self.size = workers
         self.start_timeout = start_timeout
         self.episode_timeout = episode_timeout
         self.runner = runner
+        self.max_attempts = max_attempts
         self._log = logger or logging.getLogger(__name__)
         self._ctx = mp.get_context("spawn")
         self._workers: List[Optional[_Worker]] = [None] * workers
         self._run_key = 0
+        self._tickets = 0
         self._closed = False
 
     # -- lifecycle
@@ -232,14 +263,18 @@ class RolloutPool:
                 continue
             if w is not None:
                 self._reap(w)
-            parent, child = self._ctx.Pipe(duplex=True)
-            proc = self._ctx.Process(target=_worker_main,
-                                     args=(i, self.embodiment, self.config_dir, self.runner, child),
-                                     name=f"aa_rollout_worker_{i}", daemon=True)
-            proc.start()
-            child.close()  # the parent keeps only its end, so a dead worker reads as EOF
-            self._workers[i] = _Worker(i, proc, parent)
+            self._spawn(i)
         return self
+
+    def _spawn(self, i: int) -> _Worker:
+        parent, child = self._ctx.Pipe(duplex=True)
+        proc = self._ctx.Process(target=_worker_main,
+                                 args=(i, self.embodiment, self.config_dir, self.runner, child),
+                                 name=f"aa_rollout_worker_{i}", daemon=True)
+        proc.start()
+        child.close()  # the parent keeps only its end, so a dead worker reads as EOF
+        self._workers[i] = _Worker(i, proc, parent, spawned=time.monotonic())
+        return self._workers[i]
 
     def close(self) -> None:
         """Stop every worker (politely, then by signal). Idempotent."""
@@ -308,18 +343,23 @@ class RolloutPool:
                 w = next((w for w in pending if ready in (w.conn, w.process.sentinel)), None)
                 if w is None or w.ready:
                     continue
-                msg = self._recv(w)
-                if msg == ():
-                    continue
-                if msg is None:
-                    w.process.join(2.0)
-                    code = w.process.exitcode
+                failure = self._start_failure(w)
+                if failure:
                     self.close()
-                    raise PoolError(f"rollout worker {w.index} exited during start-up (exit code {code})")
-                if msg[0] == "failed":
-                    self.close()
-                    raise PoolError(msg[1])
-                w.ready = True
+                    raise PoolError(failure)
+
+    def _start_failure(self, w: _Worker) -> str:
+        """Read the start-up message of ``w``: why it failed, or "" (ready, or no news yet)."""
+        msg = self._recv(w)
+        if msg == ():
+            return ""
+        if msg is None:
+            w.process.join(2.0)
+            return f"rollout worker {w.index} exited during start-up (exit code {w.process.exitcode})"
+        if msg[0] == "failed":
+            return msg[1]
+        w.ready = True
+        return ""
 
     @staticmethod
     def _recv(w: _Worker):
@@ -347,7 +387,8 @@ class RolloutPool:
             Ranked, best first; sent once per worker. Baseline jobs get none.
         jobs : sequence of EpisodeJob
         dropped : callable returning a collection of str
-            Called at each dispatch; the candidate ids that episode must skip.
+            Called at each dispatch (re-dispatches included); the candidate
+            ids that episode must skip.
         cancelled : callable returning bool
             Polled between events; once true, nothing more is dispatched and
             the iterator ends without waiting for episodes in flight (their
@@ -357,6 +398,8 @@ class RolloutPool:
         ------
         EpisodeResult
             Exactly one per job unless cancelled (or the pool was closed).
+            A job whose worker died or hung is run again, up to
+            ``max_attempts`` dispatches, before it is yielded as an error.
 
         Raises
         ------
@@ -366,80 +409,134 @@ class RolloutPool:
         self.wait_ready(cancelled)
         self._run_key += 1
         key = self._run_key
-        queue = list(jobs)
-        live = [w for w in self._workers if w is not None]
-        while (queue or any(w.job_key == key for w in live)) and not self._closed:
+        queue = deque((job, 1) for job in jobs)   # (job, attempt), re-dispatches go to the front
+        owed = len(queue)
+        while owed and not self._closed:
             if cancelled():
                 return
+            for w in [w for w in self._workers if w is not None]:
+                if not queue or not w.ready or w.job is not None:
+                    continue
+                if not w.process.is_alive():  # died idle: the next run() replaces it
+                    self._log.error("rollout worker %d exited between episodes (exit code %s)",
+                                    w.index, w.process.exitcode)
+                    self._reap(w)
+                    self._workers[w.index] = None
+                    continue
+                job, attempt = queue.popleft()
+                failure = self._dispatch(w, key, asset, candidates, job, attempt, dropped)
+                if failure:
+                    lost = self._lose(w, key, job, attempt, failure, queue)
+                    if lost is not None:
+                        owed -= 1
+                        yield lost
             live = [w for w in self._workers if w is not None]
-            for w in live:
-                if queue and w.job is None and w.process.is_alive():
-                    failure = self._dispatch(w, key, asset, candidates, queue[0], dropped)
-                    job = queue.pop(0)
-                    if failure:
-                        yield EpisodeResult(job, error=failure, worker=w.index)
-            busy = [w for w in live if w.job is not None]
-            if not busy:
-                if queue:  # every worker is dead: say so for each episode left, never wait
-                    for job in queue:
-                        yield EpisodeResult(job, error="no rollout worker left (all died)")
-                    queue.clear()
+            if not live:  # every worker is gone for good: say so for each episode left, never wait
+                for job, attempt in queue:
+                    owed -= 1
+                    yield EpisodeResult(job, error="no rollout worker left (all died)", attempts=attempt)
+                queue.clear()
                 continue
+            watched = [w for w in live if w.job is not None or not w.ready]
             try:
-                ready = set(wait_connections([w.conn for w in busy] + [w.process.sentinel for w in busy],
+                ready = set(wait_connections([w.conn for w in watched] + [w.process.sentinel for w in watched],
                                              timeout=_POLL))
             except (OSError, ValueError):  # close() from another thread (node shutdown) closed the pipes
                 if self._closed:
                     return
                 raise
-            for w in busy:
-                if w.conn in ready or w.process.sentinel in ready:
-                    result, job_key = self._collect(w)
-                    if result is not None and job_key == key:
+            for w in watched:
+                woke = w.conn in ready or w.process.sentinel in ready
+                if not w.ready:
+                    self._check_start(w, woke)
+                elif woke:
+                    result = self._collect(w, key, queue)
+                    if result is not None:
+                        owed -= 1
                         yield result
                 elif time.monotonic() - w.started > self.episode_timeout:
-                    job, job_key = w.job, w.job_key
                     self._log.error("rollout worker %d: episode %s/%d ran over %.0f s; killing it",
-                                    w.index, job.policy, job.episode, self.episode_timeout)
-                    self._reap(w)
-                    w.job = w.job_key = None
-                    if job_key == key:
-                        yield EpisodeResult(job, error=f"episode {job.episode} ({job.policy}) ran over "
-                                                       f"{self.episode_timeout:.0f} s; its worker was killed",
-                                            worker=w.index)
+                                    w.index, w.job.policy, w.job.episode, self.episode_timeout)
+                    lost = self._lose(w, key, w.job, w.attempt,
+                                      f"episode {w.job.episode} ({w.job.policy}) ran over "
+                                      f"{self.episode_timeout:.0f} s; its worker was killed", queue)
+                    if lost is not None:
+                        owed -= 1
+                        yield lost
 
-    def _dispatch(self, w: _Worker, key: int, asset, candidates, job: EpisodeJob,
+    def _check_start(self, w: _Worker, woke: bool) -> None:
+        """A replacement started during a run: take its ready message, or drop the slot if it failed.
+
+        A slot whose replacement cannot start stays empty for the rest of the
+        run (no respawn loop); the next :meth:`run` tries again.
+        """
+        failure = self._start_failure(w) if woke else ""
+        if not failure and not w.ready and time.monotonic() - w.spawned > self.start_timeout:
+            failure = f"rollout worker {w.index} not ready after {self.start_timeout:.0f} s"
+        if failure:
+            self._log.error("replacement %s", failure)
+            self._reap(w)
+            self._workers[w.index] = None
+
+    def _dispatch(self, w: _Worker, key: int, asset, candidates, job: EpisodeJob, attempt: int,
                   dropped: Callable[[], Collection[str]]) -> str:
         """Send ``job`` to idle worker ``w``; an error message if the pipe is broken, else ""."""
+        self._tickets += 1
         try:
             if w.key != key:
                 w.conn.send(("setup", key, asset, list(candidates)))
                 w.key = key
-            w.conn.send(("episode", key, job, tuple(sorted(dropped()))))
+            w.conn.send(("episode", key, self._tickets, job, tuple(sorted(dropped()))))
         except (OSError, ValueError) as exc:
             self._log.error("rollout worker %d: cannot send episode %d: %s", w.index, job.episode, exc)
-            self._reap(w)
             return f"rollout worker {w.index} died before episode {job.episode} ({job.policy}) started"
-        w.job, w.job_key, w.started = job, key, time.monotonic()
+        w.job, w.job_key, w.ticket, w.attempt, w.started = job, key, self._tickets, attempt, time.monotonic()
         return ""
 
-    def _collect(self, w: _Worker):
-        """What woke ``w`` up: ``(result, run key of its job)``; result None when nothing arrived yet.
+    def _lose(self, w: _Worker, key: int, job: EpisodeJob, attempt: int, reason: str,
+              queue: deque) -> Optional[EpisodeResult]:
+        """Give up on worker ``w`` and the attempt it held: replace it, re-queue or fail the job.
 
-        A worker that died holding a job gives an error result for that job.
+        Returns the error result when the job is out of attempts, else None.
+        A job of an earlier (cancelled) run is neither re-queued nor reported.
+        """
+        current = w.job_key == key or w.job is None  # None: lost while being dispatched in this run
+        self._reap(w)
+        w.job = w.job_key = None
+        if self._closed:
+            self._workers[w.index] = None
+        else:
+            self._spawn(w.index)  # bounded: every loss costs its job an attempt
+        if not current:
+            return None
+        if attempt < self.max_attempts:
+            self._log.warning("%s; running episode %d (%s) again (attempt %d of %d)",
+                              reason, job.episode, job.policy, attempt + 1, self.max_attempts)
+            queue.appendleft((job, attempt + 1))
+            return None
+        if self.max_attempts > 1:
+            reason += f" (gave up after {attempt} attempts)"
+        return EpisodeResult(job, error=reason, worker=w.index, attempts=attempt)
+
+    def _collect(self, w: _Worker, key: int, queue: deque) -> Optional[EpisodeResult]:
+        """The result that woke ``w`` up, if it answers a job of run ``key``; else None.
+
+        A worker that died holding a job loses that attempt (see :meth:`_lose`).
         """
         msg = self._recv(w)
         if msg == ():
-            return None, None
-        job, job_key = w.job, w.job_key
-        w.job = w.job_key = None
+            return None
         if msg is None:
             w.process.join(2.0)  # its pipe can read EOF a moment before the exit status exists
             code = w.process.exitcode
             self._log.error("rollout worker %d died (exit code %s) during episode %s/%d",
-                            w.index, code, job.policy, job.episode)
-            self._reap(w)
-            return EpisodeResult(job, error=f"rollout worker {w.index} died (exit code {code}) during "
-                                            f"episode {job.episode} ({job.policy})", worker=w.index), job_key
-        _, _, done_job, rollout, error = msg
-        return EpisodeResult(done_job, rollout=rollout, error=error, worker=w.index), job_key
+                            w.index, code, w.job.policy, w.job.episode)
+            return self._lose(w, key, w.job, w.attempt,
+                              f"rollout worker {w.index} died (exit code {code}) during "
+                              f"episode {w.job.episode} ({w.job.policy})", queue)
+        _, _, ticket, done_job, rollout, error = msg
+        job_key, attempt, expected = w.job_key, w.attempt, w.ticket
+        w.job = w.job_key = None
+        if ticket != expected or job_key != key:  # an answer to a dispatch nobody waits for any more
+            return None
+        return EpisodeResult(done_job, rollout=rollout, error=error, worker=w.index, attempts=attempt)

@@ -1,25 +1,81 @@
 """What every node shares: the Jazzy main() (init, spin, clean shutdown) and ending an action goal."""
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
+import time
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+SHUTDOWN_GRACE = 10.0   # s a stopping node gives its running requests to end and close their bags
+FLUSH_TIME = 0.5        # s of spinning after the last request ended, so its answer goes out
+
+
+class Work:
+    """The requests a node is serving, so that a node told to stop can let them end first.
+
+    ``stopping`` is set on SIGINT/SIGTERM; long work checks it like a cancel.
+    """
+
+    def __init__(self):
+        self.stopping = threading.Event()
+        self._cond = threading.Condition()
+        self._count = 0
+
+    @contextlib.contextmanager
+    def request(self):
+        with self._cond:
+            self._count += 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._count -= 1
+                self._cond.notify_all()
+
+    @property
+    def count(self) -> int:
+        with self._cond:
+            return self._count
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], threads: int = 4, args=None) -> None:
-    """Spin the node ``factory`` makes; a node's ``executor_threads`` attribute overrides ``threads``."""
-    # rclpy's own handlers (SIGINT and SIGTERM) shut the context down, which
-    # ends the spin with ExternalShutdownException; a Python-level handler
-    # would only run once the executor wakes up.
-    rclpy.init(args=args if args is not None else sys.argv)
+    """Spin the node ``factory`` makes until SIGINT/SIGTERM, then stop it gracefully.
+
+    A node's ``executor_threads`` attribute overrides ``threads``. A node with a
+    ``work`` attribute (:class:`Work`) gets ``work.stopping`` set and up to
+    SHUTDOWN_GRACE seconds, still spinning, for its requests to end, so their
+    clients hear how they ended and their bags are closed. rclpy's own signal
+    handlers would shut the context down first, and then no answer could go out.
+    """
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    signalled = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: signalled.set())
     node = None
     try:
         node = factory()
         executor = MultiThreadedExecutor(num_threads=getattr(node, "executor_threads", threads))
         executor.add_node(node)
-        executor.spin()
+        while not signalled.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        work = getattr(node, "work", None)
+        if work is not None and rclpy.ok():
+            work.stopping.set()
+            deadline = time.monotonic() + SHUTDOWN_GRACE
+            while work.count and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            if work.count:
+                node.get_logger().warning(f"{work.count} request(s) still running {SHUTDOWN_GRACE:.0f} s "
+                                          "after the stop signal; abandoning them")
+            flush = time.monotonic() + FLUSH_TIME
+            while time.monotonic() < flush:
+                executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

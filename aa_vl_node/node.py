@@ -6,14 +6,13 @@ import logging
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from aa_core.asset_roots import roots_from
-from aa_core.isolated_loading import LoadLimits, load_untrusted
+from aa_core.isolated_loading import load_untrusted
 from aa_core.fused_cloud import CloudConfig
 from aa_core.grounding import GroundingConfig, ground
 from aa_core.language import backend_from_config
 from aa_interfaces.msg import AssetAnnotation
 from aa_interfaces.srv import GroundAsset
-from aa_ros import qos
+from aa_ros import params, qos
 from aa_ros.conversions import (anchor_msg, asset_msg, cloud_msg, keypoint_msg, language_msg, part_msg,
                                 region_msg, symmetry_msg)
 from aa_ros.spin import answer_errors, run_node
@@ -42,12 +41,8 @@ class VlNode(Node):
             min_voxel_iou=p("grounding.min_voxel_iou", 0.8, "wanted voxel IoU of cloud and mesh"),
             max_extra_views=p("grounding.max_extra_views", 8, "next-best views added at most"),
             max_points=p("grounding.max_points", 80000, "fused cloud size after farthest point sampling"))
-        self._roots = roots_from(p("asset_roots", [""], "folders assets may be read from; empty: any"))
-        self._limits = LoadLimits(
-            max_file_mb=p("assets.max_file_mb", 256.0, "MB of files one asset may read"),
-            max_faces=p("assets.max_faces", 2_000_000, "triangles one asset may hold"),
-            max_memory_mb=p("assets.max_memory_mb", 6144, "MB of address space loading one asset may use"),
-            timeout=p("assets.load_timeout", 180.0, "s loading and checking one asset may take"))
+        self._roots = params.asset_roots(self, "folders assets may be read from; empty: any readable path")
+        self._limits = params.load_limits(self)
         self._cfg = GroundingConfig(cloud=cloud, keypoints=p("grounding.keypoints", 32, "keypoints per asset"))
         self._core_log = logging.getLogger("aa_vl_node")
         self.create_service(GroundAsset, qos.GROUND_SERVICE, answer_errors(self, self._ground))

@@ -8,20 +8,38 @@ the real aa_core.rollout_metrics.
 
 The episode's seed says what :class:`FakeRunner` does, so a test picks the
 behaviour per episode: seed % 100 == 13 kills the worker process, 14 hangs,
-15 raises a SimulationError, 16 takes 2 s; anything else takes ``SLEEP`` s
+15 raises a SimulationError, 16 takes 2 s, 17 kills the worker and 19 hangs
+only on the first attempt of that (policy, seed) - the attempt leaves a
+marker file in the folder ``$AA_FAKE_MARKERS`` names, so the re-run
+succeeds (a test gives each case a fresh folder, or seeds no other test
+uses, since the markers outlive a collection); anything else takes ``SLEEP`` s
 and tries the first two candidates that are not dropped: the first fails, the
 second succeeds when the seed is even. Its message is the dropped set the
 episode was sent with, its ``physics_steps`` the worker's pid and its
 randomization says how many candidates the runner was given.
 """
 import os
+import pathlib
 import time
 
 from aa_core.errors import SimulationError
 from aa_core.rollout_types import Rollout, RolloutAttempt
 
-DIE, HANG, RAISE, SLOW = 13, 14, 15, 16
+DIE, HANG, RAISE, SLOW, DIE_ONCE, HANG_ONCE = 13, 14, 15, 16, 17, 19
 SLEEP = 0.3
+MARKERS = "AA_FAKE_MARKERS"
+
+
+def first_attempt(policy: str, seed: int) -> bool:
+    """True the first time (policy, seed) asks, across processes: exclusive creation of a marker."""
+    folder = os.environ.get(MARKERS)
+    if not folder:
+        raise SimulationError(f"fake seed {seed} fails only once, which needs ${MARKERS} set to a folder")
+    try:
+        (pathlib.Path(folder) / f"{policy}-{seed}").open("x").close()
+    except FileExistsError:
+        return False
+    return True
 
 
 class FakeRunner:
@@ -31,9 +49,9 @@ class FakeRunner:
 
     def run(self, asset, candidates, policy, episode, seed, dropped=()):
         kind = seed % 100
-        if kind == DIE:
+        if kind == DIE or (kind == DIE_ONCE and first_attempt(policy, seed)):
             os._exit(3)
-        if kind == HANG:
+        if kind == HANG or (kind == HANG_ONCE and first_attempt(policy, seed)):
             time.sleep(3600)
         if kind == RAISE:
             raise SimulationError(f"fake scene {seed} could not be built")

@@ -79,7 +79,30 @@ def test_baseline_jobs_get_no_candidates(mug, candidates):
     assert dict(bank.rollout.randomization)["candidates_given"] == len(candidates)
 
 
-def test_a_dying_worker_is_an_error_for_its_episode_and_the_pool_recovers(mug, candidates):
+@pytest.fixture
+def markers(tmp_path, monkeypatch):
+    """A fresh marker folder for the fake's fail-once seeds; spawned workers inherit the variable."""
+    monkeypatch.setenv(fakes.MARKERS, str(tmp_path))
+    return tmp_path
+
+
+def test_a_worker_dying_once_is_replaced_and_its_episode_run_again(mug, candidates, markers):
+    jobs = [EpisodeJob("bank", k, 200 + k) for k in range(4)]
+    jobs[1] = EpisodeJob("bank", 1, 200 + fakes.DIE_ONCE)
+    # one worker: the re-run can only happen on the replacement started mid-run
+    with _pool(workers=1) as pool:
+        results = list(pool.run(mug, candidates, jobs))
+        assert len(pool.pids) == 1
+    assert [r.job.episode for r in sorted(results, key=lambda r: r.job.episode)] == [0, 1, 2, 3]
+    assert all(r.ok and not r.error for r in results), [r.error for r in results]
+    by_episode = {r.job.episode: r for r in results}
+    assert [by_episode[k].attempts for k in range(4)] == [1, 2, 1, 1]
+    assert by_episode[1].rollout.seed == 200 + fakes.DIE_ONCE
+    first, rerun = by_episode[0].rollout.physics_steps, by_episode[1].rollout.physics_steps
+    assert first != rerun and not _alive(first), "the re-run did not go to a fresh process"
+
+
+def test_a_worker_dying_every_time_fails_its_episode_after_the_retries(mug, candidates):
     jobs = [EpisodeJob("bank", k, 200 + k) for k in range(5)]
     jobs[1] = EpisodeJob("bank", 1, 200 + fakes.DIE)
     with _pool() as pool:
@@ -88,24 +111,42 @@ def test_a_dying_worker_is_an_error_for_its_episode_and_the_pool_recovers(mug, c
         assert time.monotonic() - t0 < 60
         assert sorted(r.job.episode for r in results) == list(range(5))
         (dead,) = [r for r in results if not r.ok]
-        assert dead.job.episode == 1 and "died (exit code 3)" in dead.error
-        assert len(pool.pids) == 1
-        # the next run replaces the dead worker
+        assert dead.job.episode == 1 and dead.attempts == 2
+        assert "died (exit code 3) during episode 1 (bank) (gave up after 2 attempts)" in dead.error
+        assert all(r.attempts == 1 for r in results if r.ok)
+        # both dead workers were replaced during the run
+        assert len(pool.pids) == 2
         again = list(pool.run(mug, candidates, episode_jobs("bank", 2, 300)))
         assert all(r.ok for r in again) and len(pool.pids) == 2
 
 
-def test_a_hanging_episode_times_out_and_an_episode_error_is_reported(mug, candidates):
-    jobs = [EpisodeJob("bank", 0, 400 + fakes.HANG), EpisodeJob("bank", 1, 401),
-            EpisodeJob("bank", 2, 400 + fakes.RAISE), EpisodeJob("bank", 3, 402)]
-    with _pool(episode_timeout=3.0) as pool:
-        t0 = time.monotonic()
+def test_one_attempt_means_the_first_loss_is_the_error(mug, candidates, markers):
+    jobs = [EpisodeJob("bank", 0, 500 + fakes.DIE_ONCE), EpisodeJob("bank", 1, 501)]
+    with _pool(workers=1, max_attempts=1) as pool:
         results = {r.job.episode: r for r in pool.run(mug, candidates, jobs)}
+    assert sorted(results) == [0, 1]
+    assert results[0].error == "rollout worker 0 died (exit code 3) during episode 0 (bank)"
+    assert results[0].attempts == 1 and results[1].ok
+    with pytest.raises(PoolError, match="attempts must be >= 1, got 0"):
+        _pool(max_attempts=0)
+
+
+def test_hanging_episodes_are_run_again_and_runner_errors_are_not(mug, candidates, markers):
+    jobs = [EpisodeJob("bank", 0, 400 + fakes.HANG_ONCE), EpisodeJob("bank", 1, 401),
+            EpisodeJob("bank", 2, 400 + fakes.RAISE), EpisodeJob("bank", 3, 402),
+            EpisodeJob("bank", 4, 400 + fakes.HANG)]
+    with _pool(episode_timeout=2.0) as pool:
+        t0 = time.monotonic()
+        results = list(pool.run(mug, candidates, jobs))
         assert time.monotonic() - t0 < 30
-    assert sorted(results) == [0, 1, 2, 3]
-    assert "ran over 3 s" in results[0].error and results[0].rollout is None
-    assert results[2].error == "fake scene 415 could not be built" and results[2].rollout is None
-    assert results[1].ok and results[3].ok
+    by_episode = {r.job.episode: r for r in results}
+    assert sorted(r.job.episode for r in results) == [0, 1, 2, 3, 4]
+    assert by_episode[0].ok and by_episode[0].attempts == 2
+    assert "ran over 2 s; its worker was killed (gave up after 2 attempts)" in by_episode[4].error
+    assert by_episode[4].rollout is None and by_episode[4].attempts == 2
+    # a runner's own error is the episode's result: deterministic in its seed, not re-run
+    assert by_episode[2].error == "fake scene 415 could not be built" and by_episode[2].attempts == 1
+    assert by_episode[1].ok and by_episode[3].ok
 
 
 def test_cancel_returns_at_once_and_late_results_do_not_leak_into_the_next_run(mug, candidates):

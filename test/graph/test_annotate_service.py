@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from aa_testing import MUG_URDF, wait_future
+from aa_testing import MUG_URDF, fault_row, wait_future
 
 pytestmark = pytest.mark.graph
 BUDGET = 800
@@ -205,6 +205,8 @@ def test_cancelling_annotate_stops_the_work(ros):
     # a 20000-candidate budget takes many minutes; the validators only finish their batch
     assert stopped_after < 60, stopped_after
     assert max(f for _, f in stages) < 0.7
+    fault_row("fault", "cancel /aa/annotate mid-validation (20000-candidate budget)", result.result.message,
+              f"goal cancelled {stopped_after:.1f} s after the request; no bag")
 
 
 def test_the_request_budget_bounds_the_original_candidates(ros):

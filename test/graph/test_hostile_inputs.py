@@ -205,6 +205,7 @@ def test_a_full_queue_answers_busy(world):
 
 def test_sigterm_abandons_the_running_request_cleanly(world):
     """Last in this module: it stops the coordinator."""
+    from action_msgs.msg import GoalStatus
     from rclpy.action import ActionClient
 
     from aa_interfaces.action import Annotate
@@ -223,16 +224,19 @@ def test_sigterm_abandons_the_running_request_cleanly(world):
             assert time.monotonic() < deadline, stages
             time.sleep(0.1)
         before = _bags(world)
+        result = handle.get_result_async()
         t0 = time.monotonic()
         coordinator.send_signal(signal.SIGTERM)
         code = coordinator.wait(timeout=30)
         took = time.monotonic() - t0
+        time.sleep(0.5)
     finally:
         client.destroy()
     assert code == 0 and took < 15, (code, took)
+    # the goal was ended before the node went, so the client heard it
+    assert result.done(), "the client never heard the goal end"
+    assert result.result().status == GoalStatus.STATUS_ABORTED
+    assert result.result().result.message == "cancelled: the coordinator is shutting down"
     assert _bags(world) == before   # the request was abandoned before its bag, not half-written
-    log = (world.out / "logs" / "aa_candidate_node.log").read_text()
-    assert "cancelled: the coordinator is shutting down" in log
-    fault_row("fault", "SIGTERM to the coordinator mid-validation",
-              "cancelled: the coordinator is shutting down",
-              f"exit 0 after {took:.1f} s; no half-written bag")
+    fault_row("fault", "SIGTERM to the coordinator mid-validation", result.result().result.message,
+              f"goal aborted, exit 0 after {took:.1f} s; no half-written bag")

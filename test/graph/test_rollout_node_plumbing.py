@@ -15,7 +15,7 @@ import time
 import pytest
 
 import rollout_fakes as fakes
-from aa_testing import MUG_URDF, ROOT, spun_node, wait_future
+from aa_testing import MUG_URDF, ROOT, fault_row, spun_node, wait_future
 
 pytestmark = pytest.mark.graph
 N_CANDIDATES = 6
@@ -53,8 +53,10 @@ def node(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("rollouts")
     domain = 1 + int.from_bytes(os.urandom(2), "little") % 101
+    markers = out / "fake-markers"  # the fake's fail-once seeds: markers live as long as the node
+    markers.mkdir()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1",
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(CONFIG_DIR / "fastdds.xml"))
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(CONFIG_DIR / "fastdds.xml"), **{fakes.MARKERS: str(markers)})
     log = open(out / "node.log", "wb")
     proc = subprocess.Popen([sys.executable, str(ROOT / "test" / "rollout_fake_node.py"), "--ros-args",
                              "-p", f"output_dir:={out}", "-p", "rollout_workers:=2", "-p", "bank_wait:=1.0",
@@ -274,13 +276,44 @@ def test_cancel_is_prompt_and_a_second_goal_is_busy(node, bank_bag):
     assert r.success, r.message
 
 
-def test_a_dying_worker_fails_its_episode_not_the_node(node, bank_bag):
+def test_a_worker_dying_once_costs_a_rerun_not_the_episode(node, bank_bag):
+    from aa_interfaces.msg import Rollout
+    from aa_ros import qos
+    from aa_ros.bag import read_messages
+
     ros = node["ros"]
-    # episode 1 runs on seed 13: the fake kills its worker process
+    got = []
+    ros.create_subscription(Rollout, qos.ROLLOUT_TOPIC, got.append, qos.ROLLOUT_QOS)
+    # seed 1117 is the fake's die-once seed: episode 0 of each policy kills its worker once
+    status, r = _goal(ros, bag_path=str(bank_bag), episodes=2, seed=1100 + fakes.DIE_ONCE, baseline=True)
+    assert r.success, r.message
+    assert r.episodes == 2 and {m.name: m.value for m in r.metrics}["episodes"] == 2
+    assert {m.name: m.value for m in r.baseline_metrics}["episodes"] == 2
+    expected = sorted((p, k) for p in ("bank", "baseline") for k in range(2))
+    deadline = time.monotonic() + 10
+    while len(got) < len(expected) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(0.5)  # a duplicate would arrive right behind
+    mine = [m for m in got if m.collection_id == pathlib.Path(r.bag_path).name]
+    assert sorted((m.policy, m.episode) for m in mine) == expected  # each once, none lost
+    recorded = [m for t, _, _, m in read_messages(r.bag_path) if t == qos.ROLLOUT_TOPIC]
+    assert sorted((m.policy, m.episode) for m in recorded) == expected
+    assert "took 2 attempts" in node["log"].read_text()
+    assert node["proc"].poll() is None
+    fault_row("fault", "rollout worker dies (exit) during an episode, once", r.message,
+              "every episode once: the lost one re-run on a fresh worker; topic and bag agree")
+
+
+def test_a_worker_dying_every_time_fails_its_episode_not_the_node(node, bank_bag):
+    ros = node["ros"]
+    # episode 1 runs on seed 13: the fake kills every worker that tries it
     status, r = _goal(ros, bag_path=str(bank_bag), episodes=2, seed=12)
     assert not r.success
-    assert "1 episode(s) failed" in r.message and "died (exit code 3) during episode 1" in r.message
+    assert "1 episode(s) failed" in r.message
+    assert "died (exit code 3) during episode 1 (bank) (gave up after 2 attempts)" in r.message
     assert r.episodes == 1 and {m.name: m.value for m in r.metrics}["episodes"] == 1
+    fault_row("fault", "an episode that kills every worker that runs it", r.message,
+              "the other episodes; the node serves the next goal")
     status, r = _goal(ros, bag_path=str(bank_bag), episodes=2, seed=80)
     assert r.success, r.message
     assert node["proc"].poll() is None

@@ -219,8 +219,8 @@ def test_vqa_file_has_pairs_for_every_rollout(collection):
     assert any(live[("bank", k)].candidate_id for k in range(EPISODES))
 
 
-def test_bad_goals_are_refused_with_a_message(ros, tmp_path):
-    answer = _send(ros, 60, bag_path=str(tmp_path / "no_such_bag"), episodes=2)
+def test_bad_goals_are_refused_with_a_message(ros, graph):
+    answer = _send(ros, 60, bag_path=str(graph["out"] / "no_such_bag"), episodes=2)
     assert not answer.result.success and "no such bag" in answer.result.message
     answer = _send(ros, 60, asset_uri=str(MUG_URDF), episodes=0)
     assert not answer.result.success and "episodes must be in 1..10000, got 0" in answer.result.message

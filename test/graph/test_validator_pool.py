@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from aa_testing import MUG_URDF, spun_node, wait_future
+from aa_testing import MUG_URDF, fault_row, spun_node, wait_future
 
 pytestmark = pytest.mark.graph
 
@@ -57,3 +57,5 @@ def test_worker_killed_mid_batch(tmp_path):
     assert len(ids) == len(set(ids)) and ids
     log = (tmp_path / "logs" / "aa_candidate_node.log").read_text()
     assert "re-dispatching" in log
+    fault_row("fault", "validator SIGKILLed mid-validation", result.message,
+              f"the whole bank: {budget} originals, each simulated once, {len(ids)} retained, none twice")
