@@ -155,8 +155,8 @@ class CandidateNode(Node):
         with self._admit_lock:
             if self._admitted >= self.cfg.max_concurrent + self.cfg.max_queued:
                 result.success = False
-                result.message = (f"busy: {self.cfg.max_concurrent} annotations running and "
-                                  f"{self.cfg.max_queued} waiting; try again later")
+                result.message = (f"busy: {self.cfg.max_concurrent} running and {self.cfg.max_queued} "
+                                  "waiting (max_concurrent_requests, max_queued_requests); try again later")
                 return result
             self._admitted += 1
         try:

@@ -21,7 +21,7 @@ import time
 
 from aa_core.embodiment import CONFIG_DIR
 
-from .graph import Graph, random_domain
+from .graph import NODE_MODULES, Graph, random_domain
 from .summary import (annotation_summary, figures_json, format_annotation, format_asset, grasp_records,
                       pair_figures)
 
@@ -222,30 +222,14 @@ class GraphSession:
 
     def __enter__(self):
         import rclpy
-        from rclpy.action import ActionClient
         from rclpy.executors import SingleThreadedExecutor
 
         from aa_interfaces.action import Annotate, CollectRollouts
         from aa_ros import qos
+        from aa_ros.spin import serial_action_client
 
-        lock = threading.Lock()
-
-        class SerialActionClient(ActionClient):
-            """rclpy's ActionClient stores a request's future only after sending the request: the
-            executor thread can take the reply in between and drop it ("Ignoring unexpected goal
-            response"), and that goal never completes for us. Requests and spinning share a lock."""
-
-            def send_goal_async(self, *args, **kwargs):
-                with lock:
-                    return super().send_goal_async(*args, **kwargs)
-
-            def _get_result_async(self, *args, **kwargs):
-                with lock:
-                    return super()._get_result_async(*args, **kwargs)
-
-            def _cancel_goal_async(self, *args, **kwargs):
-                with lock:
-                    return super()._cancel_goal_async(*args, **kwargs)
+        lock = threading.Lock()   # requests and spinning take turns (see serial_action_client)
+        SerialActionClient = serial_action_client(lock)
 
         rclpy.init(args=None, domain_id=self.domain)
         self.node = rclpy.create_node("aa_cli")
@@ -272,6 +256,12 @@ class GraphSession:
         try:
             wait = 1.0 if self.args.domain is not None else 0.0
             found = [c.wait_for_server(timeout_sec=wait) for c in needed]
+            if not all(found) and self._graph_nodes():
+                # a graph is starting on this domain (its nodes are up, their servers not yet):
+                # wait for it, never start a second graph beside it
+                deadline = time.monotonic() + GRAPH_START_TIMEOUT
+                found = [ok or c.wait_for_server(timeout_sec=max(0.1, deadline - time.monotonic()))
+                         for c, ok in zip(needed, found)]
             if any(found) and not all(found):  # a graph is there: give its other nodes a moment
                 found = [ok or c.wait_for_server(timeout_sec=10.0) for c, ok in zip(needed, found)]
             if any(found) and not all(found):
@@ -309,6 +299,11 @@ class GraphSession:
             self.__exit__()
             raise
         return self
+
+    def _graph_nodes(self) -> list:
+        """Names of this project's nodes on the domain (a graph may be starting there)."""
+        ours = {m.split(".")[0] for m in NODE_MODULES}
+        return [n for n in self.node.get_node_names() if n in ours or n.startswith("aa_validator")]
 
     def __exit__(self, *exc):
         import rclpy

@@ -1,7 +1,7 @@
 """aa_rollout_node: full-robot execution of ranked bank candidates.
 
 Hosts /aa/collect_rollouts (action). Keeps the latest banks (/aa/candidate_banks)
-and annotation (/aa/annotations) per asset, runs randomised episodes on a pool
+and annotation (/aa/annotations) of the last CACHED_ASSETS assets, runs randomised episodes on a pool
 of PyBullet worker processes (:mod:`aa_rollout_node.workers`), publishes every
 rollout on /aa/rollouts as it arrives, records banks, rollouts and the pruned
 banks into an mcap bag, writes VQA pairs next to it and answers with the
@@ -29,6 +29,7 @@ import pathlib
 import threading
 import time
 import traceback
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Dict, List, Optional
 
@@ -55,6 +56,9 @@ from .collection import (bank_key, banks_for, complete_part_names, latest_banks,
 from .workers import EPISODE_ATTEMPTS, RolloutPool, episode_jobs
 
 SHUTTING_DOWN = "the rollout node is shutting down"
+# assets whose banks from the bank topic are kept for asset_uri goals (the topic itself latches
+# only BANK_QOS.depth banks); older ones need bag_path
+CACHED_ASSETS = 32
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,13 @@ def _uri_key(uri: str) -> str:
     return os.path.realpath(os.path.expanduser(uri))
 
 
+def _keep_latest(cache: OrderedDict, key: str) -> None:
+    """Mark ``key`` as the newest entry and drop the oldest beyond CACHED_ASSETS."""
+    cache.move_to_end(key)
+    while len(cache) > CACHED_ASSETS:
+        cache.popitem(last=False)
+
+
 def _rollout_core():
     """The rollout core, imported when first needed so the node runs (and says why) without it."""
     try:
@@ -122,8 +133,9 @@ class RolloutNode(Node):
         self._group = ReentrantCallbackGroup()
         self._core_log = logging.getLogger("aa_rollout_node")
         self._lock = threading.Lock()     # guards the two maps below
-        self._banks: Dict[str, Dict[tuple, CandidateBank]] = {}
-        self._annotations: Dict[str, AssetAnnotation] = {}
+        # the latest assets' banks and annotations, oldest evicted: a long batch must not grow the node
+        self._banks: "OrderedDict[str, Dict[tuple, CandidateBank]]" = OrderedDict()
+        self._annotations: "OrderedDict[str, AssetAnnotation]" = OrderedDict()
         self._busy = threading.Lock()     # one collection at a time: the workers are shared
         self._pool: Optional[RolloutPool] = None
         self.work = Work()                 # run_node stops it gracefully on SIGTERM
@@ -183,11 +195,15 @@ class RolloutNode(Node):
 
     def _on_bank(self, msg: CandidateBank) -> None:
         with self._lock:
-            self._banks.setdefault(_uri_key(msg.asset_uri), {})[bank_key(msg)] = msg
+            key = _uri_key(msg.asset_uri)
+            self._banks.setdefault(key, {})[bank_key(msg)] = msg
+            _keep_latest(self._banks, key)
 
     def _on_annotation(self, msg: AssetAnnotation) -> None:
         with self._lock:
-            self._annotations[_uri_key(msg.asset_uri)] = msg
+            key = _uri_key(msg.asset_uri)
+            self._annotations[key] = msg
+            _keep_latest(self._annotations, key)
 
     # ------------------------------------------------------------ action
 

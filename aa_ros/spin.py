@@ -111,6 +111,32 @@ def answer_errors(node: "rclpy.node.Node", handler):
     return wrapped
 
 
+def serial_action_client(lock: threading.Lock) -> type:
+    """An ActionClient class whose requests hold ``lock``; the thread spinning its node must too.
+
+    rclpy's ActionClient (Jazzy) stores a request's future only after sending
+    the request, so an executor spinning in another thread can take the reply
+    in between and drop it ("Ignoring unexpected goal response"); that goal
+    then never completes for the client.
+    """
+    from rclpy.action import ActionClient
+
+    class SerialActionClient(ActionClient):
+        def send_goal_async(self, *args, **kwargs):
+            with lock:
+                return super().send_goal_async(*args, **kwargs)
+
+        def _get_result_async(self, *args, **kwargs):
+            with lock:
+                return super()._get_result_async(*args, **kwargs)
+
+        def _cancel_goal_async(self, *args, **kwargs):
+            with lock:
+                return super()._cancel_goal_async(*args, **kwargs)
+
+    return SerialActionClient
+
+
 def finish_goal(goal_handle, result):
     """End an action goal by how its work went: cancelled, succeeded (``result.success``) or aborted."""
     if goal_handle.is_cancel_requested:

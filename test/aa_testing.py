@@ -1,6 +1,7 @@
 """Shared test helpers and the real assets the tests use."""
 import contextlib
 import pathlib
+import threading
 import time
 
 import pybullet_data
@@ -19,11 +20,22 @@ def wait_future(future, timeout):
     return future.result()
 
 
+SPIN_LOCK = threading.Lock()
+_SERIAL = []
+
+
+def ActionClient(*args, **kwargs):  # noqa: N802 - stands in for rclpy's class
+    """An rclpy ActionClient for a node from spun_node: its requests and the spinning take turns."""
+    from aa_ros.spin import serial_action_client
+
+    if not _SERIAL:
+        _SERIAL.append(serial_action_client(SPIN_LOCK))
+    return _SERIAL[0](*args, **kwargs)
+
+
 @contextlib.contextmanager
 def spun_node(domain: int, name: str):
     """A plain rclpy node on its own context and ROS domain, spun in a background thread."""
-    import threading
-
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -32,13 +44,22 @@ def spun_node(domain: int, name: str):
     node = rclpy.create_node(name, context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            with SPIN_LOCK:
+                executor.spin_once(timeout_sec=0.01)
+            time.sleep(0.0005)  # a waiting request gets the lock
+
+    thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
         yield node
     finally:
-        executor.shutdown()
+        stop.set()
         thread.join(timeout=5)
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
 

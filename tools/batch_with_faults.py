@@ -96,6 +96,14 @@ def main() -> int:
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     up_lines = []
     threading.Thread(target=lambda: up_lines.extend(up.stdout), daemon=True).start()
+    logs = out / "logs"
+    deadline = time.monotonic() + 180
+    while not all((logs / f"{n}.log").is_file() and "ready" in (logs / f"{n}.log").read_text()
+                  for n in ("aa_candidate_node", "aa_vl_node", *(f"aa_validator_{i}" for i in range(args.validators)))):
+        if time.monotonic() > deadline or up.poll() is not None:
+            print("aa up did not come up:", "".join(up_lines))
+            return 2
+        time.sleep(0.5)
     memory, killed, done = {}, [], threading.Event()
 
     def watch():

@@ -175,7 +175,7 @@ def test_retained_grasps_pass_again_when_resimulated(mug_response, record_proper
 
 def test_cancelling_annotate_stops_the_work(ros):
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import Annotate
     from aa_testing import DATA

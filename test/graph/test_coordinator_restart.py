@@ -131,7 +131,7 @@ def test_annotate_survives_a_coordinator_restart(tmp_path):
     from aa_cli.graph import random_domain
     from aa_interfaces.action import Annotate
     from aa_interfaces.srv import AnnotateAsset
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     domain = random_domain()
     first, second = DATA / "random_urdfs" / "000" / "000.urdf", MUG_URDF

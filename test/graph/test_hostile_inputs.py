@@ -197,7 +197,7 @@ def test_a_full_queue_answers_busy(world):
     busy = [(r, t) for r, t in answers if not r.success]
     assert len(served) == 2 and len(busy) == 2, [r.message for r, _ in answers]
     for r, t in busy:
-        assert r.message.startswith("busy: 1 annotations running and 1 waiting"), r.message
+        assert r.message.startswith("busy: 1 running and 1 waiting"), r.message
         assert t < min(ts for _, ts in served), "a busy answer waited for the work"
     fault_row("load", "4 requests at once, 1 slot + 1 queue place", busy[0][0].message,
               "2 served in turn, 2 answered at once")
@@ -206,7 +206,7 @@ def test_a_full_queue_answers_busy(world):
 def test_sigterm_abandons_the_running_request_cleanly(world):
     """Last in this module: it stops the coordinator."""
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import Annotate
 

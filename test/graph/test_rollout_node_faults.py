@@ -85,7 +85,7 @@ def _bank_bag(path, asset_uri=None):
 
 def _collect_until_rollouts(ros, bank_bag, n, seed):
     """Send a long collection; return ``(goal handle, rollouts received so far)`` once ``n`` arrived."""
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import CollectRollouts
     from aa_interfaces.msg import Rollout
@@ -259,3 +259,18 @@ def test_paths_outside_the_asset_roots_are_refused_before_any_episode(tmp_path):
             time.sleep(0.1)
         assert sorted(m.collection_id for m in got) == sorted([bag.name] * 2 + [pathlib.Path(again.bag_path).name])
         assert proc.poll() is None
+
+
+def test_the_bank_cache_keeps_only_the_latest_assets():
+    from collections import OrderedDict
+
+    from aa_rollout_node.node import CACHED_ASSETS, _keep_latest
+
+    cache = OrderedDict()
+    for i in range(CACHED_ASSETS + 10):
+        cache[f"asset{i}"] = i
+        _keep_latest(cache, f"asset{i}")
+        cache["asset0"] = 0          # asset0 keeps getting banks: it stays
+        _keep_latest(cache, "asset0")
+    assert len(cache) == CACHED_ASSETS
+    assert "asset0" in cache and f"asset{CACHED_ASSETS + 9}" in cache and "asset1" not in cache

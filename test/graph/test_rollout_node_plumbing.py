@@ -117,7 +117,7 @@ def bank_bag(node):
 
 
 def _goal(ros, timeout=120, feedback=None, **fields):
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import CollectRollouts
 
@@ -244,7 +244,7 @@ def test_bad_goals_are_answered_before_any_work(node, bank_bag, tmp_path):
 
 def test_cancel_is_prompt_and_a_second_goal_is_busy(node, bank_bag):
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import CollectRollouts
 

@@ -40,7 +40,7 @@ def annotated(ros):
 
 
 def _send(ros, timeout, feedback=None, **fields):
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_interfaces.action import CollectRollouts
 

@@ -14,7 +14,7 @@ def test_worker_killed_mid_batch(tmp_path):
     import contextlib
     import threading
 
-    from rclpy.action import ActionClient
+    from aa_testing import ActionClient
 
     from aa_cli.graph import Graph, random_domain
     from aa_interfaces.action import Annotate
