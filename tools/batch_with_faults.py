@@ -158,10 +158,10 @@ def main() -> int:
     print(f"validator worker_0 SIGKILLed at {killed[0][0]} after {killed[0][1]} bags" if killed
           else "no validator was killed")
     print("restarts: " + ("; ".join(line.strip() for line in up_lines if "restarting" in line) or "none"))
-    print("resident memory (MB), first / median / last sample:")
+    print("resident memory (MB) at 0 / 25 / 50 / 75 / 100 % of the run:")
     for name, series in sorted(memory.items()):
-        s = sorted(series)
-        print(f"  {name:24s} {series[0]:7.0f} {s[len(s) // 2]:7.0f} {series[-1]:7.0f}")
+        at = [series[min(len(series) - 1, k * len(series) // 4)] for k in range(4)] + [series[-1]]
+        print(f"  {name:24s} " + " ".join(f"{v:7.0f}" for v in at))
     print(f"bags and logs: {out}")
     return 1 if problems or not killed else 0
 
