@@ -93,7 +93,7 @@ class CandidateNode(Node):
         self._action = ActionServer(self, Annotate, qos.ANNOTATE_ACTION, self._on_goal,
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=self._group)
+                                    result_timeout=qos.ACTION_RESULT_TIMEOUT, callback_group=self._group)
         self.get_logger().info(f"ready; bags go to {self.cfg.output_dir}")
 
     def _read_parameters(self) -> CoordinatorConfig:

@@ -154,7 +154,7 @@ class RolloutNode(Node):
         self._action = ActionServer(self, CollectRollouts, qos.COLLECT_ROLLOUTS_ACTION, self._on_goal,
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=self._group)
+                                    result_timeout=qos.ACTION_RESULT_TIMEOUT, callback_group=self._group)
         if self.cfg.prestart_workers:
             # only launches the processes; the first goal waits for them to be ready
             self._pool_for(self.cfg.default_embodiment)

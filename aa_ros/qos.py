@@ -15,6 +15,9 @@ MARKER_TOPIC = f"{NAMESPACE}/markers"
 ANNOTATION_TOPIC = f"{NAMESPACE}/annotations"
 ROLLOUT_TOPIC = f"{NAMESPACE}/rollouts"
 COLLECT_ROLLOUTS_ACTION = f"{NAMESPACE}/collect_rollouts"
+# s an action server keeps a finished goal's result for clients asking late. rclpy keeps 900 s,
+# and an annotate result holds every bank of its asset: over a long batch that is tens of results.
+ACTION_RESULT_TIMEOUT = 120
 
 # Banks are latched data: late subscribers still get the recent banks.
 BANK_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
