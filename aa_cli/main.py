@@ -31,6 +31,8 @@ RESULT_RETRY_AFTER = 30.0
 # s a goal may go without any process of the server that accepted it on the graph before it
 # counts as lost (a restarted node is back in a few seconds)
 SERVER_GONE_TIMEOUT = 60.0
+# s to look for a graph on a --domain given on the command line before starting one there
+DISCOVERY_WAIT = 5.0
 # s between result requests to a server that replaced the one holding a goal: a request sent
 # before the new server's endpoints are matched is dropped by DDS, not queued
 REASK_EVERY = 5.0
@@ -254,7 +256,9 @@ class GraphSession:
         self.spinner = threading.Thread(target=spin, daemon=True)
         self.spinner.start()
         try:
-            wait = 1.0 if self.args.domain is not None else 0.0
+            # a domain given on purpose likely has a graph: give discovery time to find it (on
+            # a loaded machine 1 s was too little, and a second graph started beside the first)
+            wait = DISCOVERY_WAIT if self.args.domain is not None else 0.0
             found = [c.wait_for_server(timeout_sec=wait) for c in needed]
             if not all(found) and self._graph_nodes():
                 # a graph is starting on this domain (its nodes are up, their servers not yet):
