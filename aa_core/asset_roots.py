@@ -1,4 +1,4 @@
-"""Where the service may read assets from and write bags to.
+"""Where the service may read assets (and the bags a rollout goal names) from.
 
 A request names files by URI; the service resolves each one (symlinks
 included) and refuses anything that does not land under a configured root,
