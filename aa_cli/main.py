@@ -19,7 +19,6 @@ import sys
 import threading
 import time
 
-from aa_core.embodiment import CONFIG_DIR
 
 from .graph import NODE_MODULES, Graph, random_domain
 from .summary import (annotation_summary, figures_json, format_annotation, format_asset, grasp_records,

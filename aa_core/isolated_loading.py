@@ -64,11 +64,11 @@ def _pybullet_check(asset: Asset, report) -> Asset:
             shape, com, _, _ = ShapeCache(cid, pathlib.Path(tmp), _LOG).get(asset)
             body = p.createMultiBody(baseMass=float(asset.mass), baseCollisionShapeIndex=shape,
                                      basePosition=[0, 0, 0], physicsClientId=cid)
+        if body < 0:
+            raise AssetError(f"PyBullet cannot build a body from the collision pieces of {path}")
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         for _ in range(CHECK_STEPS):
             p.stepSimulation(physicsClientId=cid)
-        if body < 0:
-            raise AssetError(f"PyBullet cannot build a body from the collision pieces of {path}")
     finally:
         p.disconnect(physicsClientId=cid)
     return dataclasses.replace(asset, warnings=tuple(warnings))
