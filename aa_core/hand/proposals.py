@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from aa_core.assets.sampling import non_maximum_suppression
+from aa_core.embodiment import build_block
 from aa_core.errors import ConfigError
 from aa_core.hand.kinematics import HandKinematics
 from aa_core.hand.optimizer import ContactTarget, HandProposal, relaxed_joints
@@ -70,15 +71,19 @@ class ProposalParams:
     max_backoff: float = 0.04       # more than this and the fingers no longer reach the contacts
     fingers: Tuple[str, ...] = ("index", "middle")
 
-    def check(self) -> "ProposalParams":
+    @classmethod
+    def from_block(cls, block: dict, where: str = "proposals") -> "ProposalParams":
+        return build_block(cls, block, where).check(where)
+
+    def check(self, where: str = "proposals") -> "ProposalParams":
         for name in ("samples", "candidates", "max_per_category"):
             if getattr(self, name) < 1:
-                raise ConfigError(f"proposals.{name}: must be >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"{where}.{name}: must be >= 1, got {getattr(self, name)}")
         for name in ("nms_radius", "footprint", "edge_radius", "rim_band", "finger_snap"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"proposals.{name}: must be > 0, got {getattr(self, name)}")
+                raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(self, name)}")
         if not 1 <= len(self.fingers) <= 3:
-            raise ConfigError(f"proposals.fingers: one to three fingers, got {list(self.fingers)}")
+            raise ConfigError(f"{where}.fingers: one to three fingers, got {list(self.fingers)}")
         return self
 
 

@@ -124,6 +124,25 @@
         sdf:                                   # object signed distance field, outside positive
           resolution: 0.005                    # m per voxel
           padding_voxels: 8                    # voxels added around the object's bounds
+        proposals:                             # category-conditioned starts (aa_core/hand/proposals.py)
+          samples: 3000                        # surface points sampled per anchor
+          candidates: 600                      # thumb points tried per category
+          nms_radius: 0.015                    # m between the thumb targets of one category
+          max_per_category: 12
+          standoff: 0.01                       # m palm clearance from the object along the approach
+          footprint: 0.04                      # m radius around the approach line the palm covers
+          min_width: 0.003                     # m between thumb and finger contacts
+          max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
+          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          axis_cos: 0.9                        # contact normals this aligned with the pair axis
+          rim_band: 0.015                      # m below the top holding rim contacts
+          horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
+          edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
+          edge_radius: 0.005                   # m
+          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_snap: 0.008                   # m a fingertip target may move to a surface sample
+          max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
+          fingers: [index, middle]             # fingertips opposite the thumb
         optimization:                          # bounded L-BFGS-B (scipy) over x = [t, w, q] per hand
           stages: [pregrasp, grasp, squeeze]   # contact, target and collision weights increase stage by stage
           max_iterations: 140
@@ -156,6 +175,25 @@
         sdf:                                   # object signed distance field, outside positive
           resolution: 0.005                    # m per voxel
           padding_voxels: 8                    # voxels added around the object's bounds
+        proposals:                             # category-conditioned starts (aa_core/hand/proposals.py)
+          samples: 3000                        # surface points sampled per anchor
+          candidates: 600                      # thumb points tried per category
+          nms_radius: 0.015                    # m between the thumb targets of one category
+          max_per_category: 12
+          standoff: 0.01                       # m palm clearance from the object along the approach
+          footprint: 0.04                      # m radius around the approach line the palm covers
+          min_width: 0.003                     # m between thumb and finger contacts
+          max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
+          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          axis_cos: 0.9                        # contact normals this aligned with the pair axis
+          rim_band: 0.015                      # m below the top holding rim contacts
+          horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
+          edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
+          edge_radius: 0.005                   # m
+          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_snap: 0.008                   # m a fingertip target may move to a surface sample
+          max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
+          fingers: [index, middle]             # fingertips opposite the thumb
         optimization:                          # bounded L-BFGS-B (scipy) over x = [t, w, q] per hand
           stages: [pregrasp, grasp, squeeze]   # contact, target and collision weights increase stage by stage
           max_iterations: 140
