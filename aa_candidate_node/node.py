@@ -328,7 +328,7 @@ class CandidateNode(AANode):
         t = lap("generate", t)
         counts.generated = len(candidates)
         stage("optimize", 0.1)
-        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, cancelled)
+        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, skill, cancelled)
         t = lap("optimize", t)
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
         stage("validate", 0.2)
@@ -342,7 +342,7 @@ class CandidateNode(AANode):
         extra = skill.augment(asset, validated, emb, seed, symmetry)
         if extra:
             stage("augment", 0.7)
-            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, cancelled)
+            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, skill, cancelled)
             augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
                                            feedback, (lo + 0.75 * (hi - lo), lo + 0.95 * (hi - lo)),
                                            cancelled) + extra_infeasible
@@ -352,17 +352,18 @@ class CandidateNode(AANode):
         stage("rank", 0.95)
         banks = build_banks(everything, list(labels.anchor_ids), asset.asset_id, asset.uri,
                             asset.frame_id, skill, emb, seed, (), 0.0, notes)
-        banks = cluster_banks(banks, skill.ee_frame(emb)[2], augmented)
+        banks = cluster_banks(banks, skill.ee_frame(emb)[2], augmented, skill.symmetric_hand)
         lap("rank", t)
         rejected = [c for c in everything if not c.validation.passed]
         return banks, rejected, tuple(timing)
 
-    def _optimize_all(self, asset_msg, emb, candidates, cancelled):
+    def _optimize_all(self, asset_msg, emb, candidates, skill, cancelled):
         """(feasible, infeasible) core candidates after the optimizer node."""
         optimized = []
-        for i in range(0, len(candidates), OPTIMIZE_CHUNK):
+        chunk = min(OPTIMIZE_CHUNK, skill.optimize_batch)
+        for i in range(0, len(candidates), chunk):
             req = OptimizeCandidates.Request(asset=asset_msg, embodiment=emb.name,
-                                             candidates=candidates_msg(candidates[i:i + OPTIMIZE_CHUNK]))
+                                             candidates=candidates_msg(candidates[i:i + chunk]))
             optimized.extend(self._call(self._optimize, req, "optimize", cancelled).candidates)
         out = candidates_from_msg(optimized)
         return ([c for c in out if c.stage >= STAGE_IK_FEASIBLE],

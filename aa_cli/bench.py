@@ -1,9 +1,10 @@
 """`aa bench`: the paper's table over a suite of real assets, next to the PyBullet bound.
 
 The bound is measured in the same run, on the same machine: the raw
-``stepSimulation`` rate of a skill's validation world holding the mug, times the
-validator count, divided by the physics steps the run's candidates took on
-average (failing trials stop early, settled holds end early). That is how
+``stepSimulation`` rate of a skill's validation world holding its reference
+object (the mug, for the parallel-jaw skills), times the validator count,
+divided by the physics steps the run's candidates took on average (failing
+trials stop early, settled holds end early). That is how
 many candidates per second the validators could simulate if they did nothing
 but step physics. Our throughput is candidates simulated per second of batch
 wall clock (grounding, generation, collision checks and recording included).
@@ -26,28 +27,54 @@ EVERYDAY = ("objects/mug.urdf", "duck_vhacd.urdf", "teddy_vhacd.urdf", "cube_sma
 PAPER_ROLLOUTS = {"bank": (90.5, 300, 1.11), "baseline": (29.0, 70, 3.45)}
 
 
-def suite(random_count: int, everyday: bool) -> list:
+# robosuite's household meshes, as `make setup` fetches them (tools/fetch_assets.py)
+HOUSEHOLD = ("bottle", "bread", "can", "cereal", "lemon", "milk")
+
+
+def suite(random_count: int, everyday: bool, household: bool = False) -> list:
     data = pathlib.Path(pybullet_data.getDataPath())
     assets = [str(data / "random_urdfs" / f"{i:03d}" / f"{i:03d}.urdf") for i in range(random_count)]
     if everyday:
         assets += [str(data / rel) for rel in EVERYDAY if (data / rel).exists()]
+    if household:
+        from aa_core.embodiment import resolve_data_uri
+
+        meshes = resolve_data_uri("aa_assets://robosuite/objects/meshes")
+        assets += [str(meshes / f"{name}.obj") for name in HOUSEHOLD if (meshes / f"{name}.obj").exists()]
     return assets
+
+
+def served_skills(embodiment: str) -> list:
+    """The implemented skills ``embodiment`` serves, in registry order."""
+    from aa_core import skills
+    from aa_core.embodiment import load_embodiment
+
+    emb_file = load_embodiment(embodiment)
+    return [s for s in skills.implemented() if s in emb_file.skills]
 
 
 def measure_bound(embodiment: str, skill_names, seconds: float = 3.0) -> dict:
     """Raw steps/s of a validation world in the state a passing candidate leaves it, one core.
 
     The first of ``skill_names`` that can measure its world
-    (:meth:`aa_core.skills.skill.Skill.step_rate`) does; contact solving is
-    part of every step measured.
+    (:meth:`aa_core.skills.skill.Skill.step_rate`) does, else the first other
+    skill of the embodiment that can; contact solving is part of every step
+    measured.
     """
     from aa_core import skills
     from aa_core.embodiment import load_embodiment
+    from aa_core.export.episodes import stdout_to_stderr
 
     emb_file = load_embodiment(embodiment)
-    for name in skill_names:
+    # then the embodiment's other skills: a one-hand world steps faster than a two-hand one, so its
+    # rate over-states a two-hand bound, never under-states it
+    others = [s for s in served_skills(embodiment) if s not in skill_names]
+    for name in list(skill_names) + others:
         skill = skills.get(name)
-        rate = skill.step_rate(skill.configure(emb_file), seconds)
+        if name not in emb_file.skills:
+            continue
+        with stdout_to_stderr():   # the table goes to stdout; PyBullet's loaders print there too
+            rate = skill.step_rate(skill.configure(emb_file), seconds)
         if rate is not None:
             return {"steps_per_second": rate, "skill": name}
     raise RuntimeError(f"none of {', '.join(skill_names)} can measure its validation world's step rate")
@@ -55,11 +82,13 @@ def measure_bound(embodiment: str, skill_names, seconds: float = 3.0) -> dict:
 
 def cmd_bench(args) -> int:
     from aa_core import skills
-    from aa_core.banks.metrics import format_rows, skill_rows
+    from aa_core.banks.metrics import format_rows, skill_rows, stopped_at
 
     from .session import BatchRunner, GraphSession
 
-    assets = suite(args.random, not args.no_everyday)
+    assets = suite(args.random, not args.no_everyday, args.household)
+    if not args.skills:
+        args.skills = served_skills(args.embodiment or "franka_panda")
     bound = measure_bound(args.embodiment or "franka_panda", args.skills)
     sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
                      f"{args.validators} validators\n")
@@ -80,7 +109,8 @@ def cmd_bench(args) -> int:
     failures = [(r["asset"], r["message"]) for r in reports if not r["success"]]
     lines = [
         f"suite: {len(assets)} assets ({args.random} random_urdfs"
-        f"{' + everyday objects' if not args.no_everyday else ''}), wall clock {wall:.0f} s, "
+        f"{' + everyday objects' if not args.no_everyday else ''}"
+        f"{' + robosuite household meshes' if args.household else ''}), wall clock {wall:.0f} s, "
         f"{args.validators} validators",
         format_rows(rows),
         "",
@@ -100,13 +130,17 @@ def cmd_bench(args) -> int:
             f"{clusters:>8} {ref(pp and pp.clusters):>8}")
     lines += [
         "",
-        f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s ({bound['skill']} world holding the mug, one core, "
+        f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s ({bound['skill']} world holding its reference "
+        f"object, one core, "
         f"median of 3) x {args.validators} validators / {steps_per_candidate:.0f} steps per simulated "
         f"candidate (measured in this run) = {bound_total:.1f} candidates/s",
         f"ours: {simulated} candidates simulated in {wall:.0f} s = {ours:.1f}/s "
         f"= {100 * ours / bound_total:.0f}% of the bound",
         f"failed assets: {len(failures)}",
-    ] + [f"  {a}: {m}" for a, m in failures] + rollout_lines
+    ] + [f"  {a}: {m}" for a, m in failures]
+    empty = [(p.asset, p.skill, stopped_at(p)) for p in pairs if stopped_at(p)]
+    lines += [f"assets with nothing retained: {len(empty)} (where the funnel emptied)"]
+    lines += [f"  {pathlib.Path(a).name} {s}: {where}" for a, s, where in empty] + rollout_lines
     print("\n".join(lines))
     if args.json_out:
         pathlib.Path(args.json_out).write_text(json.dumps(

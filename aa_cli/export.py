@@ -168,7 +168,8 @@ def _gripper(gs, config_dir) -> dict:
         out["embodiment_file"] = f"not read: {exc}"
         return out
     out["end_effector"] = name
-    for key in ("kind", "urdf", "approach_axis", "closing_axis", "max_width", "finger_joints"):
+    for key in ("kind", "urdf", "approach_axis", "closing_axis", "max_width", "finger_joints", "palm_link",
+                "palm_normal", "joints"):
         if key in block:
             out[key] = block[key]
     return out
@@ -253,6 +254,7 @@ def export_annotation(contents: BagContents, out: pathlib.Path, config_dir) -> d
 
 def _renderer_for(rollout, assets: _Assets, config_dir, camera):
     """A KinematicRenderer of the rollout's embodiment (its arm and table) and asset."""
+    from aa_core.arm.composition import robot_urdf
     from aa_core.embodiment import load_embodiment, resolve_data_uri
     from aa_core.errors import ConfigError
     from aa_core.export.episodes import KinematicRenderer
@@ -260,12 +262,11 @@ def _renderer_for(rollout, assets: _Assets, config_dir, camera):
     emb = load_embodiment(rollout.embodiment, config_dir)
     if emb.arm is None:
         raise ConfigError(f"embodiment {emb.name!r} ({emb.source}) has no arm: block to draw its rollouts with")
-    _, block = emb.end_effector(rollout.skill)
     try:
         asset, _ = assets.get(rollout.asset_uri, rollout.asset_id)
     except AnnotateError as exc:
         raise ExportError(f"{exc}; the frames draw the asset: --no-rgb exports the episodes without them") from exc
-    return KinematicRenderer(resolve_data_uri(block["urdf"]), emb.arm.base_position, emb.arm.base_quat,
+    return KinematicRenderer(resolve_data_uri(robot_urdf(emb.arm)), emb.arm.base_position, emb.arm.base_quat,
                              rollout.joint_names, emb.scene.table_size, emb.scene.table_center, asset.surface,
                              camera)
 

@@ -356,7 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn = sub.add_parser("bench", help="the paper's table over a suite of real assets, with the PyBullet bound")
     bn.add_argument("--random", type=int, default=100, help="first N of pybullet_data's random_urdfs")
     bn.add_argument("--no-everyday", action="store_true", help="leave out the everyday objects")
-    bn.add_argument("--skills", nargs="+", default=list(skills.implemented()), metavar="SKILL")
+    bn.add_argument("--household", action="store_true", help="add robosuite's household meshes (bottle, can, ...)")
+    bn.add_argument("--skills", nargs="+", default=None, metavar="SKILL",
+                    help="skill families (default: every implemented one the embodiment serves)")
     bn.add_argument("--embodiment", default="")
     bn.add_argument("--budget", type=int, default=0)
     bn.add_argument("--seed", type=int, default=0)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import copy
 import pathlib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Dict, Optional, Tuple
 
 import numpy as np
@@ -177,10 +177,38 @@ class RobustnessProtocol:
 
 
 @dataclass(frozen=True)
+class HandMount:
+    """An end effector fixed on the arm's flange (``arm.hand_mount``): two URDFs made one robot.
+
+    Link ``link`` of the effector's URDF is placed at ``xyz`` (m) / ``rpy``
+    (rad, the URDF's fixed-axis roll, pitch, yaw) in the frame of the arm link
+    ``parent``; whatever hangs below ``parent`` in the arm's URDF is left off
+    (see :mod:`aa_core.arm.composition`). ``urdf`` is the effector's, filled in
+    from ``end_effectors.<effector>.urdf`` when the file is read.
+    """
+
+    effector: str
+    parent: str
+    link: str
+    xyz: Tuple[float, ...]
+    rpy: Tuple[float, ...]
+    urdf: str = ""
+
+    def __post_init__(self):
+        for name in ("xyz", "rpy"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(np.isfinite(v)):
+                raise ConfigError(f"arm.hand_mount.{name} must be 3 finite numbers, got {list(v)}")
+
+
+@dataclass(frozen=True)
 class ArmSetup:
     """The full arm the rollout node executes candidates on (``arm:`` block).
 
-    The URDF, ``ee_link`` and TCP offset are the ``embodiment:`` block's; the
+    ``urdf`` is the robot's URDF; a file whose one end effector's URDF holds
+    the arm too (pybullet_data's Panda) may leave it out. With ``hand_mount``
+    it is the arm alone and the robot is the arm with that end effector on its
+    flange. The ``ee_link`` and TCP offset are the end effector block's; the
     position and velocity limits are the URDF's (velocity scaled by
     ``velocity_scale``). Acceleration limits are not in a URDF, so they are
     stated here (scaled by ``acceleration_scale``).
@@ -196,6 +224,8 @@ class ArmSetup:
     acceleration_scale: float
     position_gain: float
     velocity_gain: float
+    urdf: str = ""
+    hand_mount: Optional[HandMount] = None
 
     def __post_init__(self):
         n = len(self.arm_joints)
@@ -381,8 +411,10 @@ def read_ros_params(path: pathlib.Path) -> dict:
     return params
 
 
-def build_block(cls, block: dict, where: str, ignore: Tuple[str, ...] = ()):
+def build_block(cls, block: dict, where: str, ignore: Tuple[str, ...] = (), optional: Tuple[str, ...] = ()):
     """``cls(**block)`` with every field present, no unknown key, and values of the field's type.
+
+    Fields named in ``optional`` may be absent (their default applies).
 
     Raises
     ------
@@ -392,12 +424,14 @@ def build_block(cls, block: dict, where: str, ignore: Tuple[str, ...] = ()):
     if not isinstance(block, dict):
         raise ConfigError(f"{where}: expected a mapping")
     names = {f.name: f for f in fields(cls)}
-    missing = sorted(set(names) - set(block))
+    missing = sorted(set(names) - set(block) - set(optional))
     unknown = sorted(set(block) - set(names) - set(ignore))
     if missing or unknown:
         raise ConfigError(f"{where}: missing {missing}, unknown {unknown}")
     values = {}
     for name, f in names.items():
+        if name not in block:
+            continue
         value = block[name]
         try:
             if f.type in ("float",):
@@ -565,7 +599,38 @@ def _arm_blocks(params: dict, path: pathlib.Path) -> dict:
         return {}
     if len(present) != len(blocks):
         raise ConfigError(f"{path}: blocks {sorted(blocks)} come together; only {present} given")
-    return {k: build_block(cls, params[k], f"{path}: {k}") for k, cls in blocks.items()}
+    return {k: _arm_setup(params, path) if k == "arm" else build_block(cls, params[k], f"{path}: {k}")
+            for k, cls in blocks.items()}
+
+
+def _arm_setup(params: dict, path: pathlib.Path) -> ArmSetup:
+    """The ``arm:`` block with its URDF and its mounted end effector's URDF filled in."""
+    where = f"{path}: arm"
+    block = params["arm"]
+    if not isinstance(block, dict):
+        raise ConfigError(f"{where}: expected a mapping")
+    block = dict(block)
+    mount = block.pop("hand_mount", None)
+    effectors = params.get("end_effectors") if isinstance(params.get("end_effectors"), dict) else {}
+    if "urdf" not in block:
+        urdfs = sorted({ee.get("urdf") for ee in effectors.values() if isinstance(ee, dict) and ee.get("urdf")})
+        if mount is not None or len(urdfs) != 1:
+            raise ConfigError(f"{where}: give the arm's urdf (it is not the one URDF of the end effectors: "
+                              f"{urdfs or 'none'}{', and a hand is mounted' if mount is not None else ''})")
+        block["urdf"] = urdfs[0]
+    arm = build_block(ArmSetup, block, where, optional=("hand_mount",))
+    if mount is None:
+        return arm
+    here = f"{where}.hand_mount"
+    if not isinstance(mount, dict):
+        raise ConfigError(f"{here}: expected a mapping")
+    if "urdf" in mount:
+        raise ConfigError(f"{here}: unknown ['urdf'] (the URDF is end_effectors.<effector>.urdf)")
+    effector = effectors.get(mount.get("effector"))
+    if not isinstance(effector, dict) or not effector.get("urdf"):
+        raise ConfigError(f"{here}.effector: {mount.get('effector')!r} is no end effector with a urdf "
+                          f"(end effectors: {', '.join(effectors) or 'none'})")
+    return replace(arm, hand_mount=build_block(HandMount, {**mount, "urdf": effector["urdf"]}, here))
 
 
 def resolve_data_uri(uri: str) -> pathlib.Path:

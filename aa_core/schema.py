@@ -165,6 +165,9 @@ class Params:
     directions: Tuple[Tuple[float, float, float], ...] = ()
     joint_range: Tuple[float, ...] = ()
     values: Tuple[Tuple[str, float], ...] = ()
+    # multi-finger hands: per entry of ``contacts``, the hand link and collision sphere making it
+    contact_links: Tuple[str, ...] = ()
+    contact_spheres: Tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

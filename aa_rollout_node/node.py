@@ -49,6 +49,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from std_msgs.msg import String
 
+from aa_core.arm.composition import robot_urdf
 from aa_core.arm.description import robot_description
 from aa_core.assets.roots import ANY, AssetRoots, file_uri_path
 from aa_core import skills
@@ -405,7 +406,7 @@ class RolloutNode(AANode):
         self.get_logger().info(f"{plan.asset.name}: {plan.episodes} episodes x {', '.join(policies)}, "
                                f"{len(plan.candidates)} {plan.skill} candidates, bag {bag_path}")
         # the arm's URDF is the one the workers load, so a file that fails here fails them too
-        description = robot_description(plan.emb.gripper.urdf)
+        description = robot_description(robot_urdf(plan.emb.arm))
         arm = plan.emb.arm
         playback = _Playback(PlaybackClock(), StaticFrames(), plan.asset.frame_id)
         # workers first: a pool that cannot start fails the goal before a bag exists

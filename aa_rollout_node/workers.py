@@ -1,9 +1,9 @@
 """A pool of rollout worker processes, pure of ROS.
 
 Each worker is a process of the ``spawn`` multiprocessing context holding one
-:class:`aa_core.skills.grasp.executor.EpisodeRunner` (one PyBullet world) for the pool's
-embodiment, created once and reused for every episode sent to it. Processes,
-because PyBullet scales by processes (each its own DIRECT client); ``spawn``, because a
+episode runner (the skill's executor, e.g. :class:`aa_core.skills.grasp.executor.EpisodeRunner`;
+one PyBullet world) for the pool's embodiment, created once and reused for every episode
+sent to it. Processes, because PyBullet scales by processes (each its own DIRECT client); ``spawn``, because a
 forked copy of a process running rclpy and DDS threads is not safe to use.
 
 Dispatch is asynchronous: :meth:`RolloutPool.run` keeps at most one episode in

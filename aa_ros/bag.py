@@ -48,8 +48,12 @@ Reading bags of an older message version
 A type that has gained fields at its end since a bag was recorded (the bag's
 schema lists a strict prefix of the installed type's fields) is still read:
 the recorded CDR lacks the new fields' bytes, so :func:`read_messages` gives
-them their defaults (empty sequences and strings, zeros). Any other change of
-a type is not bridged.
+them their defaults (empty sequences and strings, zeros). This holds for the
+recorded type itself and for the types nested in it (``CandidateParams``
+inside ``ActionCandidate`` inside ``CandidateBank``): a nested type's missing
+fields shift every later byte, so such a message is decoded field by field
+from its recorded schema (``_CdrReader``). Any other change of a type is not
+bridged.
 
 Reading a bag without footer
 ----------------------------
@@ -1008,8 +1012,141 @@ def _padding(cls: type) -> bytes:
     return bytes(2 * len(_serialize(cls())) + 64)
 
 
+# ros2msg primitive -> (struct code, wire size) in XCDR1
+_PRIMITIVE_CDR = {
+    "bool": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "int8": ("b", 1), "uint8": ("B", 1),
+    "int16": ("h", 2), "uint16": ("H", 2), "int32": ("i", 4), "uint32": ("I", 4),
+    "int64": ("q", 8), "uint64": ("Q", 8), "float32": ("f", 4), "float64": ("d", 8),
+}
+
+
+def _definition_types(type_name: str, definition: str) -> dict[str, tuple[tuple[str, str], ...]]:
+    """``{"pkg/Name": ((type, name), ...)}`` of a ``ros2msg`` definition and each of its ``MSG:`` sections."""
+    pkg, _, name = _split_type_name(type_name)
+    sections = definition.split("\n" + _DELIMITER)
+    out = {f"{pkg}/{name}": _own_fields(sections[0])}
+    for section in sections[1:]:
+        head, _, text = section.partition("\n")
+        if head.startswith("MSG: "):
+            out[_short_type(head[len("MSG: "):].strip())] = _own_fields(text)
+    return out
+
+
+def _short_type(name: str) -> str:
+    """``pkg/Name`` of ``pkg/Name`` or ``pkg/msg/Name``."""
+    parts = name.split("/")
+    return f"{parts[0]}/{parts[-1]}" if len(parts) == 3 else name
+
+
+@lru_cache(maxsize=None)
+def _nested_appended(type_name: str, recorded: str) -> bool:
+    """True when some type nested in ``type_name`` has gained fields at its end since ``recorded``.
+
+    Every recorded type must then list a prefix (or all) of its installed
+    fields: any other difference is not bridged.
+    """
+    try:
+        now = _definition_types(type_name, message_definition(type_name))
+    except (LookupError, ValueError):
+        return False
+    then = _definition_types(type_name, recorded)
+    pkg, _, name = _split_type_name(type_name)
+    top = f"{pkg}/{name}"
+    grown = False
+    for kind, fields in then.items():
+        installed = now.get(kind)
+        if installed is None or installed[:len(fields)] != fields:
+            return False
+        grown |= kind != top and len(fields) < len(installed)
+    return grown
+
+
+class _CdrReader:
+    """XCDR1 decoding of a message by its recorded definition, into the installed rclpy classes.
+
+    A recorded type lists a prefix of the installed type's fields
+    (:func:`_nested_appended`): those are read in their recorded order and the
+    fields appended since keep the class defaults.
+    """
+
+    def __init__(self, data: bytes, types: dict):
+        if len(data) < _CDR_HEADER or data[0] != 0 or data[1] not in (0, 1):
+            raise ValueError("not a plain CDR payload (encapsulation CDR_BE or CDR_LE)")
+        self.data, self.pos, self.types = data, _CDR_HEADER, types
+        self.order = "<" if data[1] == 1 else ">"
+
+    def _align(self, size: int) -> None:
+        self.pos = _CDR_HEADER + _align(self.pos - _CDR_HEADER, size)
+
+    def _scalars(self, code: str, size: int, count: int) -> tuple:
+        if count:
+            self._align(size)
+        values = struct.unpack_from(f"{self.order}{count}{code}", self.data, self.pos)
+        self.pos += count * size
+        return values
+
+    def _string(self) -> str:
+        (n,) = self._scalars("I", 4, 1)
+        text = self.data[self.pos:self.pos + max(n - 1, 0)].decode("utf-8")
+        self.pos += n
+        return text
+
+    def message(self, type_name: str, msg: Any) -> Any:
+        pkg = type_name.split("/")[0]
+        fields = self.types[type_name]
+        if not fields:
+            self.pos += 1  # rosidl's structure_needs_at_least_one_member
+            return msg
+        classes = dict(zip(type(msg).get_fields_and_field_types(), type(msg).SLOT_TYPES))
+        for kind, name in fields:
+            base, _, rest = kind.partition("[")
+            base = base.split("<=", 1)[0]
+            if rest:
+                size = rest.rstrip("]")
+                count = int(size) if size and not size.startswith("<=") else self._scalars("I", 4, 1)[0]
+                value = [self._value(base, pkg, classes[name].value_type) for _ in range(count)] \
+                    if base not in _PRIMITIVE_CDR else list(self._scalars(*_PRIMITIVE_CDR[base], count))
+            else:
+                value = self._value(base, pkg, classes[name], getattr(msg, name))
+            setattr(msg, name, _as_field(base, value))
+        return msg
+
+    def _value(self, base: str, pkg: str, slot: Any, current: Any = None) -> Any:
+        if base in _PRIMITIVE_CDR:
+            return self._scalars(*_PRIMITIVE_CDR[base], 1)[0]
+        if base == "string":
+            return self._string()
+        if base == "wstring":
+            raise ValueError("wstring fields are not bridged")
+        nested = _nested_type(base, pkg)
+        target = current if current is not None else _message_class(
+            f"{slot.namespaces[0]}/{slot.namespaces[1]}/{slot.name}")()
+        return self.message(nested, target)
+
+
+def _nested_type(base: str, pkg: str) -> str:
+    parts = base.split("/")
+    if len(parts) == 1:
+        return "std_msgs/Header" if base == "Header" and not _has_msg(pkg, "Header") else f"{pkg}/{base}"
+    return f"{parts[0]}/{parts[-1]}"
+
+
+def _as_field(base: str, value: Any) -> Any:
+    # rclpy takes bytes for byte fields and one-character strings for char fields
+    if base == "byte":
+        return [bytes([v]) for v in value] if isinstance(value, list) else bytes([value])
+    if base == "char":
+        return [chr(v) for v in value] if isinstance(value, list) else chr(value)
+    return value
+
+
 def _deserialize(data: bytes, cls: type, schema: Schema) -> Any:
-    added = _appended_fields(schema.name, schema.data.decode("utf-8", "replace"))
+    recorded = schema.data.decode("utf-8", "replace")
+    if _nested_appended(schema.name, recorded):
+        # fields appended inside a nested type move every later byte: no padding at the end helps
+        pkg, _, name = _split_type_name(schema.name)
+        return _CdrReader(data, _definition_types(schema.name, recorded)).message(f"{pkg}/{name}", cls())
+    added = _appended_fields(schema.name, recorded)
     if not added:
         return deserialize_message(data, cls)
     msg = deserialize_message(data + _padding(cls), cls)

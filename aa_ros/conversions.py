@@ -107,7 +107,8 @@ def candidate_msg(c: S.Candidate) -> M.ActionCandidate:
         widths=[float(x) for x in p.widths], joint_names=list(p.joint_names),
         joint_positions=[float(x) for x in p.joint_positions],
         contacts=[point_msg(x) for x in p.contacts], directions=[vector_msg(x) for x in p.directions],
-        joint_range=[float(x) for x in p.joint_range], values=metrics_msg(p.values))
+        joint_range=[float(x) for x in p.joint_range], values=metrics_msg(p.values),
+        contact_links=list(p.contact_links), contact_spheres=list(p.contact_spheres))
     m.trajectory = M.Trajectory(family=c.trajectory_family, waypoints=[
         M.Waypoint(label=w.label, time_from_start=float(w.time_from_start),
                    ee_poses=[pose_msg(x) for x in w.ee_poses],
@@ -140,7 +141,8 @@ def candidate_from_msg(m: M.ActionCandidate) -> S.Candidate:
                         joint_positions=tuple(p.joint_positions),
                         contacts=tuple(xyz(x) for x in p.contacts),
                         directions=tuple(xyz(x) for x in p.directions),
-                        joint_range=tuple(p.joint_range), values=metrics_from_msg(p.values)),
+                        joint_range=tuple(p.joint_range), values=metrics_from_msg(p.values),
+                        contact_links=tuple(p.contact_links), contact_spheres=tuple(p.contact_spheres)),
         trajectory_family=m.trajectory.family,
         trajectory=tuple(S.Waypoint(w.label, w.time_from_start,
                                     tuple(pose_from_msg(x) for x in w.ee_poses),

@@ -2,6 +2,9 @@
 
 Only parallel-jaw skills (``grasp``, ``bi_grasp``) have a MoveIt form: a
 ``Grasp`` is one end effector's pose, approach, finger postures and retreat.
+A multi-finger hand's bank (``dex_grasp``) is refused by name: its validated
+approach turns the wrist while all the hand's joints close, which a Grasp's
+straight approach and two postures cannot state.
 Everything a ``Grasp`` states comes from the bank and the embodiment file the
 bank was validated with, so the approach, closing and lift are the ones the
 physics check ran.
@@ -20,6 +23,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from aa_core.embodiment import Embodiment, EmbodimentFile
 from aa_core.physics.gripper_collision import GripperModel, load_gripper_model
 from aa_core.skills import REGISTRY
+from aa_core.skills.parallel_jaw import ParallelJawSkill
 from aa_interfaces.msg import ActionCandidate, CandidateBank
 from aa_ros.conversions import duration_msg, pose_from_msg, pose_msg, vector_msg
 
@@ -184,10 +188,12 @@ def _parallel_jaw_view(bank: CandidateBank, embodiment: EmbodimentFile) -> Embod
         raise ValueError(f"bank {bank.bank_id} was validated with embodiment {bank.embodiment!r}, "
                          f"not {embodiment.name!r}")
     skill = REGISTRY.get(bank.skill)
-    view = skill.configure(embodiment) if skill is not None else None
+    if not isinstance(skill, ParallelJawSkill):
+        raise ValueError(f"bank {bank.bank_id}: skill {bank.skill!r} has no moveit_msgs/Grasp form; only "
+                         f"parallel-jaw skills ({', '.join(n for n, s in REGISTRY.items() if isinstance(s, ParallelJawSkill))}) do")
+    view = skill.configure(embodiment)
     if not isinstance(view, Embodiment):
-        raise ValueError(f"bank {bank.bank_id}: skill {bank.skill!r} has no moveit_msgs/Grasp form; "
-                         "only parallel-jaw skills (grasp, bi_grasp) do")
+        raise ValueError(f"bank {bank.bank_id}: skill {bank.skill!r} has no parallel-jaw gripper view")
     if view.gripper.ee_link != bank.ee_link:
         raise ValueError(f"bank {bank.bank_id} gives poses of {bank.ee_link!r}, but embodiment "
                          f"{embodiment.name!r} names ee_link {view.gripper.ee_link!r} for {bank.skill}")

@@ -26,6 +26,8 @@ one instance per thread.
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import pathlib
 import xml.etree.ElementTree as ET
@@ -56,6 +58,9 @@ IK_STALL_ITERS = 25
 IK_STALL_GAIN = 0.99
 # Random restarts tried after the first start fails.
 IK_RESTARTS = 8
+# rad or m a locked finger value may stand outside its limit (an optimizer's
+# clip, a YAML round trip); it is clipped onto the limit.
+FINGER_LIMIT_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -80,9 +85,10 @@ class ArmSpec:
     finger_joints : tuple of str
         Joints locked at ``finger_open``; every other movable joint of the
         URDF must be listed in ``arm_joints`` or here.
-    finger_open : float
+    finger_open : float or tuple
         Position the finger joints are locked at (m for the Panda's prismatic
-        fingers: 0.04 each is fully open).
+        fingers: 0.04 each is fully open), or one per finger joint (a
+        multi-finger hand's posture; :meth:`ArmModel.with_fingers` changes it).
     home : tuple
         Joint values (one per arm joint) IK starts from and measures cost
         against when no ``q0`` is given.
@@ -128,9 +134,13 @@ class ArmSpec:
         object.__setattr__(self, "arm_joints", arm)
         object.__setattr__(self, "finger_joints", fingers)
         object.__setattr__(self, "home", _vector(self.home, len(arm), "home"))
-        if not (isinstance(self.finger_open, (int, float)) and math.isfinite(self.finger_open)):
-            raise ConfigError(f"ArmSpec.finger_open must be a finite number, got {self.finger_open!r}")
-        object.__setattr__(self, "finger_open", float(self.finger_open))
+        if isinstance(self.finger_open, (int, float)) and math.isfinite(self.finger_open):
+            object.__setattr__(self, "finger_open", float(self.finger_open))
+        elif isinstance(self.finger_open, (tuple, list, np.ndarray)):
+            object.__setattr__(self, "finger_open", _vector(self.finger_open, len(fingers), "finger_open"))
+        else:
+            raise ConfigError(f"ArmSpec.finger_open must be a finite number or one per finger joint, "
+                              f"got {self.finger_open!r}")
         if not (isinstance(self.joint_margin, (int, float)) and math.isfinite(self.joint_margin)
                 and self.joint_margin >= 0.0):
             raise ConfigError(f"ArmSpec.joint_margin must be a finite number >= 0, got {self.joint_margin!r}")
@@ -287,6 +297,8 @@ class ArmModel:
         (n,) from the URDF.
     home : numpy.ndarray
         (n,) ``spec.home``.
+    finger_positions : numpy.ndarray
+        (m,) where the finger joints are locked, ``spec.finger_joints`` order.
     model : pinocchio.Model
         The reduced model (arm joints only, base at the origin: world poses
         are ``base * model poses``).
@@ -335,17 +347,45 @@ class ArmModel:
                 raise ConfigError(f"{urdf}: joint {n!r} is not a bounded 1-dof joint "
                                   f"(continuous and multi-dof joints are not supported)")
 
+        self._full, self._full_geom = full, full_geom
+        # coal hulls by geometry name, shared with every with_fingers() copy: the shapes do not change
+        self._hulls: dict = {}
+        self._lock(spec)
+
+    def with_fingers(self, positions) -> "ArmModel":
+        """The same arm with its finger joints locked at ``positions`` (one per finger joint).
+
+        The URDF is not read again and the collision shapes are shared; only
+        the reduced model (and with it the fingers' collision placements) is
+        new. Arm kinematics, limits and home are unchanged.
+
+        Raises
+        ------
+        ConfigError
+            Not one finite value per finger joint, or a value outside its limits.
+        """
+        new = copy.copy(self)
+        new._lock(dataclasses.replace(self.spec, finger_open=tuple(np.asarray(positions, dtype=float).reshape(-1))))
+        return new
+
+    def _lock(self, spec: ArmSpec) -> None:
+        """Build the reduced model with the finger joints locked at ``spec.finger_open``."""
+        full, full_geom, urdf = self._full, self._full_geom, self.urdf_path
+        self.spec = spec
+        values = np.broadcast_to(np.asarray(spec.finger_open, dtype=float), (len(spec.finger_joints),))
         q_lock = pin.neutral(full)
-        lock_ids = []
-        for n in spec.finger_joints:
+        lock_ids, locked = [], []
+        for n, v in zip(spec.finger_joints, values):
             jid = full.getJointId(n)
             iq = full.joints[jid].idx_q
             lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
-            if not lo - 1e-9 <= spec.finger_open <= hi + 1e-9:
-                raise ConfigError(f"ArmSpec.finger_open {spec.finger_open} outside the limits "
+            if not lo - FINGER_LIMIT_TOL <= v <= hi + FINGER_LIMIT_TOL:
+                raise ConfigError(f"ArmSpec.finger_open {float(v)} outside the limits "
                                   f"[{lo}, {hi}] of finger joint {n!r}")
-            q_lock[iq] = spec.finger_open
+            q_lock[iq] = min(max(float(v), lo), hi)
             lock_ids.append(jid)
+            locked.append(q_lock[iq])
+        self.finger_positions = np.array(locked)
         if lock_ids:
             model, geom = pin.buildReducedModel(full, full_geom, lock_ids, q_lock)
         else:
@@ -447,15 +487,20 @@ class ArmModel:
     def _build_collision_objects(self) -> Tuple[LinkGeometry, ...]:
         out = []
         for go in self.geometry_model.geometryObjects:
-            g = go.geometry
-            if isinstance(g, coal.BVHModelBase):
-                pts = coal.StdVec_Vec3s()
-                pts.extend(list(np.asarray(g.vertices(), dtype=float)))
-                # the hull, as PyBullet collides with it; GJK needs a convex shape anyway
-                try:
-                    g = coal.Convex.convexHull(pts, True, "")
-                except Exception as exc:  # qhull's errors come through as RuntimeError
-                    raise ConfigError(f"convex hull of {go.meshPath!r} ({go.name}) failed: {exc}") from exc
+            g = self._hulls.get(go.name)
+            if g is None:
+                g = go.geometry
+                if isinstance(g, coal.BVHModelBase):
+                    pts = coal.StdVec_Vec3s()
+                    pts.extend(list(np.asarray(g.vertices(), dtype=float)))
+                    # the hull, as PyBullet collides with it; GJK needs a convex shape anyway
+                    try:
+                        # "Qt": triangulated facets, which keeping the triangles needs for meshes
+                        # with coplanar hull points (the Allegro fingertips)
+                        g = coal.Convex.convexHull(pts, True, "Qt")
+                    except Exception as exc:  # qhull's errors come through as RuntimeError
+                        raise ConfigError(f"convex hull of {go.meshPath!r} ({go.name}) failed: {exc}") from exc
+                self._hulls[go.name] = g
             out.append(LinkGeometry(go.name, self.model.frames[go.parentFrame].name, g))
         return tuple(out)
 

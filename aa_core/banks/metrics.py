@@ -43,6 +43,21 @@ class PairFigures:
     physics_steps: float = 0.0
 
 
+# the stage a pair's funnel emptied at, named for the bench (generated -> optimized -> validated -> banked)
+STOPPED_AT = {"generated": "no proposal", "geometry_feasible": "geometry", "ik_feasible": "optimizer",
+              "physics_validated": "validation", "retained": "bank"}
+
+
+def stopped_at(pair: PairFigures) -> str:
+    """Where an (asset, skill) attempt that retained nothing lost its last candidate; "" if it retained some."""
+    if not pair.succeeded:
+        return "request failed"
+    for stage in FUNNEL:
+        if getattr(pair, stage) == 0:
+            return STOPPED_AT[stage]
+    return ""
+
+
 @dataclass(frozen=True)
 class SkillRow:
     skill: str

@@ -94,11 +94,12 @@ def total_funnel(banks: Sequence[Bank]) -> Funnel:
 
 
 def cluster_banks(banks: Sequence[Bank], approach_axis: Sequence[float],
-                  augmented: Sequence[Candidate]) -> List[Bank]:
+                  augmented: Sequence[Candidate], symmetric_hand: bool = True) -> List[Bank]:
     """Cluster the retained candidates of one asset and skill across its banks.
 
     Sets every retained candidate's ``diversity.cluster_id`` (clusters at
-    2 cm / 10 deg over the whole asset, see :mod:`aa_core.banks.diversity`) and adds
+    2 cm / 10 deg over the whole asset, see :mod:`aa_core.banks.diversity`;
+    ``symmetric_hand`` as :attr:`aa_core.skills.skill.Skill.symmetric_hand`) and adds
     to each bank's metrics its own cluster count, the asset's, the asset's
     inter-cluster separation, and the augmented part of its funnel.
     """
@@ -106,8 +107,9 @@ def cluster_banks(banks: Sequence[Bank], approach_axis: Sequence[float],
 
     retained = [c for b in banks for c in b.candidates]
     axis = tuple(approach_axis)
-    clustered = {c.candidate_id: c for c in assign_cluster_ids(retained, approach_axis=axis)}
-    report = diversity_report(retained, approach_axis=axis)
+    clustered = {c.candidate_id: c for c in assign_cluster_ids(retained, approach_axis=axis,
+                                                               symmetric_hand=symmetric_hand)}
+    report = diversity_report(retained, approach_axis=axis, symmetric_hand=symmetric_hand)
     aug_ids = {c.candidate_id for c in augmented}
     out = []
     for b in banks:

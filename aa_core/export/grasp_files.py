@@ -21,6 +21,12 @@ HDF5 layout (``<stem>.h5``)::
     grasps/stage                              (N,) uint8, ActionCandidate.STAGE_* (0 generated ... 4 retained)
     grasps/cluster_ids                        (N,) int32, -1 when not clustered
     grasps/widths                             (N, k) float64, opening width per end effector, m
+    grasps/joint_names                        (J,) str, hand joints (multi-finger hands only, as the
+                                              candidates' params.joint_names)
+    grasps/joint_positions                    (N, J) float64 rad, NaN where a candidate has none
+    grasps/contact_points                     (N, C, 3) float64 m, expected contacts, NaN padded
+    grasps/contact_links, contact_spheres     (N, C) str, the hand link and collision sphere of each
+                                              contact, "" padded (multi-finger hands only)
     grasps.attrs                              funnel counts of the banks, rejected_recorded, bank ids
     object/file                               str, a mesh trimesh loads, relative to the export root
     object/source_file                        str, the copied asset file (URDF, SDF or mesh)
@@ -33,6 +39,8 @@ HDF5 layout (``<stem>.h5``)::
     gripper/ee_link, tcp_offset (7,)          the bank's link and TCP (x y z qx qy qz qw)
     gripper/end_effector, kind, urdf, approach_axis, closing_axis, max_width, finger_joints
                                               what the embodiment file says of it, when it is here
+                                              (a multi-finger hand: kind, urdf, palm_link,
+                                              palm_normal, joints)
 
 Conventions that differ from ACRONYM's:
 
@@ -55,7 +63,8 @@ Conventions that differ from ACRONYM's:
 
 The GraspGen JSON (``<stem>.json``, single-end-effector skills only, GraspGen grasps one gripper)
 holds ``object`` {file, scale}, ``grasps`` {transforms, object_in_gripper (bool), candidate_ids,
-failure_reasons} and ``gripper`` {type, ee_link}.
+failure_reasons; for a multi-finger hand also joint_names, joint_positions (NaN as null),
+contact_links, contact_spheres} and ``gripper`` {type, ee_link}.
 """
 from __future__ import annotations
 
@@ -67,6 +76,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from aa_core.errors import AnnotateError
+from aa_core.export.annotation_json import json_safe
 from aa_core.export.asset_files import AssetFiles, safe_name
 from aa_core.schema import Asset, Bank, Candidate, Funnel, Pose
 from aa_core.se3 import pose_matrix
@@ -183,11 +193,37 @@ def grasp_arrays(gs: GraspSet) -> Dict[str, np.ndarray]:
         "cluster_ids": np.array([c.diversity.cluster_id for c in cands], dtype=np.int32),
         "widths": widths,
     }
+    out.update(_hand_arrays(gs))
     names = list(dict.fromkeys(name for c in cands for name, _ in c.validation.metrics))
     for name in names:
         values = np.array([c.validation.metric(name) for c in cands], dtype=np.float64)
         out[f"qualities/aa/{name.replace('/', '_')}"] = values
     return out
+
+
+def _hand_arrays(gs: GraspSet) -> Dict[str, object]:
+    """Joint vectors and contacts with their links and spheres, when the candidates are a hand's."""
+    cands = gs.candidates
+    if not any(c.params.joint_names or c.params.contact_links for c in cands):
+        return {}
+    names = next((c.params.joint_names for c in cands if c.params.joint_names), ())
+    if any(c.params.joint_names and c.params.joint_names != names for c in cands):
+        raise AnnotateError(f"{gs.skill} candidates of {gs.asset_uri} name different joints; a grasp file "
+                            "needs one joint order")
+    n, width = len(cands), max(len(c.params.contacts) for c in cands)
+    q = np.full((n, len(names)), np.nan)
+    points = np.full((n, width, 3), np.nan)
+    links = np.full((n, width), "", dtype=object)
+    spheres = np.full((n, width), "", dtype=object)
+    for i, c in enumerate(cands):
+        p = c.params
+        if p.joint_names:
+            q[i] = p.joint_positions
+        points[i, :len(p.contacts)] = p.contacts
+        links[i, :len(p.contact_links)] = p.contact_links
+        spheres[i, :len(p.contact_spheres)] = p.contact_spheres
+    return {"joint_names": list(names), "joint_positions": q, "contact_points": points,
+            "contact_links": links, "contact_spheres": spheres}
 
 
 def _put(group, name: str, value) -> None:
@@ -198,6 +234,8 @@ def _put(group, name: str, value) -> None:
     elif isinstance(value, list) and (not value or isinstance(value[0], str)):
         group.create_dataset(name, data=np.array(value, dtype=object), shape=(len(value),),
                              dtype=h5py.string_dtype())
+    elif isinstance(value, np.ndarray) and value.dtype == object:
+        group.create_dataset(name, data=value, shape=value.shape, dtype=h5py.string_dtype())
     else:
         group.create_dataset(name, data=np.asarray(value))
 
@@ -262,6 +300,11 @@ def write_graspgen_json(path: pathlib.Path, gs: GraspSet, asset: Asset, files: A
                    "candidate_ids": arrays["candidate_ids"], "failure_reasons": arrays["failure_reasons"]},
         "gripper": {"type": gs.embodiment, "ee_link": gs.ee_link},
     }
+    if "joint_names" in arrays:
+        doc["grasps"].update(joint_names=arrays["joint_names"],
+                             joint_positions=json_safe(arrays["joint_positions"]),
+                             contact_links=arrays["contact_links"].tolist(),
+                             contact_spheres=arrays["contact_spheres"].tolist())
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc))

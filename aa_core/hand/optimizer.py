@@ -15,10 +15,14 @@ each term multiplied by its weight in the stage (:data:`STAGE_WEIGHTS`):
   an active sphere are exempt: they lie beside a contact by construction and
   ``coll`` still keeps them out.
 - ``target``: each active sphere's centre onto its target point lifted by the
-  radius along the target normal (plus :data:`PREGRASP_OFFSET` in the pregrasp
-  stage), squared distance.
-- ``contact``: each active sphere's surface onto the object surface as the
-  field sees it, ``(sdf(c) - r)^2``; off in the pregrasp stage.
+  radius and ``contact_gap`` along the target normal (plus
+  :data:`PREGRASP_OFFSET` in the pregrasp stage), squared distance.
+- ``contact``: each active sphere's surface ``contact_gap`` off the object
+  surface as the field sees it, ``(sdf(c) - r - gap)^2``; off in the pregrasp
+  stage. The gap is there because the simulated links are larger than their
+  spheres (box corners, PyBullet's collision margin): a hand optimized into
+  sphere contact arrives a few millimetres inside the object and shoves it;
+  the validation's squeeze closes the gap.
 - ``normal``: ``1 + m . n`` per active sphere, ``m`` its link's pad normal and
   ``n`` the target's outward surface normal: zero when the pad faces the surface.
 - ``opp``: ``|mean thumb pad normal + mean finger pad normal|^2`` when both the
@@ -51,7 +55,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Dict, Mapping, Optional, Tuple
+from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.optimize import minimize
@@ -83,6 +87,15 @@ ROTATION_BOUND = math.pi / 3  # rad per rotation-vector component from the propo
 RELAXED_CURL = 0.15        # fraction of the flexion range in the relaxed hand
 NORMAL_LEVER = 0.01        # m between a sphere centre and its pad-normal point
 PALM_LABEL = "palm_support"
+# The approach starts from an open hand backed off from the grasp: the optimizer's
+# pregrasp stage is a step of the optimization (targets 2 cm off), not a pose
+# the hand can come from (its tips may still touch). Each finger opens this far
+# (rad, its largest joint) against its closing direction, and the wrist backs off
+# along the palm normal by the first of these distances (m) at which every sphere
+# clears the object by PREGRASP_CLEARANCE (m).
+PREGRASP_OPEN = 0.35
+PREGRASP_BACKOFFS = (0.01, 0.02, 0.03, 0.04)
+PREGRASP_CLEARANCE = 0.002
 
 # A category term: sphere centres (n, 3) -> (value, d value / d centres (n, 3) or None)
 CategoryTerm = Callable[[np.ndarray], Tuple[float, Optional[np.ndarray]]]
@@ -101,6 +114,7 @@ class OptimizerParams:
     inactive_clearance: float
     palm_clearance: float
     self_collision_margin: float
+    contact_gap: float
 
     @classmethod
     def from_block(cls, block: dict, where: str = "optimization") -> "OptimizerParams":
@@ -111,7 +125,7 @@ class OptimizerParams:
         for name in ("max_iterations", "ftol", "gtol", "finite_difference_step", "max_line_search_steps"):
             if not getattr(params, name) > 0:
                 raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(params, name)}")
-        for name in ("inactive_clearance", "palm_clearance", "self_collision_margin"):
+        for name in ("inactive_clearance", "palm_clearance", "self_collision_margin", "contact_gap"):
             if not getattr(params, name) >= 0:
                 raise ConfigError(f"{where}.{name}: must be >= 0, got {getattr(params, name)}")
         return params
@@ -173,8 +187,9 @@ class HandGrasp:
     q : (m,) float
         Joints at the last stage, in the hand's joint order.
     pregrasp_wrist, pregrasp_q
-        The hand at the end of the pregrasp stage (the start itself if the
-        block has no pregrasp stage).
+        Where the approach starts: the grasp's fingers opened by
+        :data:`PREGRASP_OPEN` and its wrist backed off along the palm normal
+        (:data:`PREGRASP_BACKOFFS`).
     contacts : tuple of Contact
         One per proposal target, in its order.
     terms : dict
@@ -186,6 +201,9 @@ class HandGrasp:
         Deepest sphere, m (0 when none is inside the object).
     wall_time : float
         Seconds for all stages.
+    pregrasp_clearance : float
+        Smallest gap between a sphere and the object at the pregrasp, m
+        (negative: the open hand cannot stand clear; NaN: not computed).
     """
 
     wrist: np.ndarray
@@ -198,6 +216,7 @@ class HandGrasp:
     converged: bool
     max_penetration: float
     wall_time: float
+    pregrasp_clearance: float = float("nan")
 
 
 def relaxed_joints(kin: HandKinematics) -> np.ndarray:
@@ -243,6 +262,29 @@ def _one_blas_thread():
     finally:
         for fn, n in zip(setters, previous):
             fn(n)
+
+
+def closing_direction(kin: HandKinematics, wrist: np.ndarray, q: np.ndarray,
+                      contacts: Sequence[Contact]) -> np.ndarray:
+    """(m,) the joint motion that pushes each contacting finger into the object, largest joint 1 per finger.
+
+    A finger's direction is ``sum_c J_c^T (-n_c)`` over its contacts (``J_c``
+    the sphere's joint Jacobian, ``n_c`` the outward normal); fingers without
+    a contact get zeros.
+    """
+    _, jac = kin.sphere_jacobian(wrist, q)
+    push = np.zeros(kin.n_joints)
+    for c in contacts:
+        i = kin.sphere_names.index(c.sphere)
+        push += jac[i, :, 6:].T @ -np.asarray(c.normal, dtype=float)
+    joints = kin.hand.joints
+    out = np.zeros(kin.n_joints)
+    for finger_joints in kin.hand.fingers.values():
+        idx = [joints.index(j) for j in finger_joints]
+        largest = np.abs(push[idx]).max()
+        if largest > 1e-9:
+            out[idx] = push[idx] / largest
+    return out
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -382,11 +424,11 @@ class HandOptimizer:
         terms["clear"] = float(short @ short)
         w_c -= weights["clear"] * 2.0 * short[:, None] * g
 
-        err = c[idx] - (points + (r[idx] + offset)[:, None] * normals)
+        err = c[idx] - (points + (r[idx] + p.contact_gap + offset)[:, None] * normals)
         terms["target"] = float(np.sum(err * err))
         np.add.at(w_c, idx, weights["target"] * 2.0 * err)
 
-        gap = d[idx] - r[idx]
+        gap = d[idx] - r[idx] - p.contact_gap
         terms["contact"] = float(gap @ gap)
         np.add.at(w_c, idx, weights["contact"] * 2.0 * gap[:, None] * g[idx])
 
@@ -493,7 +535,6 @@ class HandOptimizer:
                            res.nit, message)
         wall = time.perf_counter() - started
 
-        pre = next((s for s in stages if s.stage == "pregrasp"), None)
         wrist, q = stages[-1].wrist, stages[-1].q
         centers = self.kin.sphere_centers(wrist, q)
         d, g = sdf.evaluate(centers)
@@ -506,7 +547,23 @@ class HandOptimizer:
                                  point=tuple(float(v) for v in s), normal=tuple(float(v) for v in nn),
                                  gap=float(d[i] - self._radii[i]))
                          for i, s, nn in zip(idx, surface, unit))
-        return HandGrasp(wrist=wrist, q=q, pregrasp_wrist=pre.wrist if pre else np.asarray(proposal.wrist, float),
-                         pregrasp_q=pre.q if pre else self.start(proposal)[6:], contacts=contacts,
+        pre_wrist, pre_q, clearance = self.pregrasp(sdf, wrist, q, contacts)
+        return HandGrasp(wrist=wrist, q=q, pregrasp_wrist=pre_wrist, pregrasp_q=pre_q, contacts=contacts,
                          terms=stages[-1].terms, stages=tuple(stages), converged=stages[-1].converged,
-                         max_penetration=float(max(0.0, np.max(self._radii - d))), wall_time=wall)
+                         max_penetration=float(max(0.0, np.max(self._radii - d))), wall_time=wall,
+                         pregrasp_clearance=clearance)
+
+    def pregrasp(self, sdf: ObjectSdf, wrist: np.ndarray, q: np.ndarray,
+                 contacts: Sequence[Contact]) -> Tuple[np.ndarray, np.ndarray, float]:
+        """(wrist, q, clearance) the approach to the grasp ``(wrist, q)`` starts from (see :class:`HandGrasp`)."""
+        kin = self.kin
+        q_open = np.clip(q - PREGRASP_OPEN * closing_direction(kin, wrist, q, contacts), kin.lower, kin.upper)
+        palm = kin.link_poses(wrist, q)[kin.link_names.index(kin.hand.palm_link)]
+        normal = palm[:3, :3] @ np.asarray(kin.hand.palm_normal, dtype=float)
+        for backoff in PREGRASP_BACKOFFS:
+            pre = np.array(wrist, dtype=float)
+            pre[:3, 3] -= backoff * normal
+            clearance = float(np.min(sdf.distance(kin.sphere_centers(pre, q_open)) - self._radii))
+            if clearance >= PREGRASP_CLEARANCE:
+                break
+        return pre, q_open, clearance

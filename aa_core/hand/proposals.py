@@ -6,14 +6,20 @@ Categories (the paper's single-hand ones are built here):
    above: both contacts lie in the top band of the part, on roughly
    horizontal, opposing normals (a sharp edge's point takes its neighbours'
    horizontal normal). The wrist is above, palm facing down.
-2. ``lower_edge_support``: not built yet (:class:`NotImplementedError`).
-3. ``bimanual_side_hold``: a pairing of two hands, not built here.
+2. ``lower_edge_support``: fingertips under a lower edge, thumb on the face
+   above it (a plate, a lid, a book lying flat): the finger contact lies in
+   the bottom band of the part on a downward normal, within
+   ``perimeter_band`` of the part's outline seen from above; the thumb's is
+   the opposing upward point. The wrist comes in horizontally from outside
+   that edge.
+3. ``bimanual_side_hold``: a pairing of two hands, built in
+   :mod:`aa_core.hand.bimanual`.
 4. ``convex_hold``: thumb on one side, two or three fingertips on the
    opposite side: antipodal point pairs whose separation fits the hand's
    span. The wrist comes in perpendicular to the pair axis, from the most
    accessible of a ring of directions, never from below.
 
-In both built categories the wrist is first placed so that the relaxed
+In every category the wrist is first placed so that the relaxed
 hand's thumb-to-fingers midpoint sits on the contact pair's midpoint (the
 optimizer then only has to close the hand), then backed off along the
 approach until the palm clears the object by ``standoff``. Proposals of one
@@ -37,7 +43,7 @@ from aa_core.hand.optimizer import ContactTarget, HandProposal, relaxed_joints
 from aa_core.schema import MeshData
 
 CATEGORIES = {1: "top_rim", 2: "lower_edge_support", 3: "bimanual_side_hold", 4: "convex_hold"}
-BUILT = (1, 4)
+BUILT = (1, 2, 4)
 THUMB = "thumb_tip"
 # approach directions tried around a convex-hold pair's axis
 APPROACH_RING = 8
@@ -60,13 +66,14 @@ class ProposalParams:
     footprint: float = 0.04         # radius around the approach line that the palm covers
     min_width: float = 0.003
     max_width: float = 0.0
-    antipodal_dot: float = -0.85    # thumb and finger normals at most this aligned
+    antipodal_cos: float = 0.85     # thumb and finger normals at least this opposed (-n_i . n_j)
     axis_cos: float = 0.9           # contact normals this aligned with the pair axis
-    rim_band: float = 0.015         # top band of the part holding rim contacts
+    rim_band: float = 0.015         # top band of the part holding rim contacts (and bottom band, category 2)
+    perimeter_band: float = 0.03    # how far inside the outline a lower-edge finger contact may lie
     horizontal_tol: float = 0.35    # |n_z| below this counts as horizontal
     edge_dot: float = 0.7           # neighbour normals below this mark a sharp edge
     edge_radius: float = 0.005
-    finger_spacing: float = 0.025   # between neighbouring fingertips on the far side
+    finger_spacing: float = 0.04    # between neighbouring fingertips on the far side
     finger_snap: float = 0.008      # a fingertip target moves at most this to a surface sample
     max_backoff: float = 0.04       # more than this and the fingers no longer reach the contacts
     fingers: Tuple[str, ...] = ("index", "middle")
@@ -79,7 +86,7 @@ class ProposalParams:
         for name in ("samples", "candidates", "max_per_category"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{where}.{name}: must be >= 1, got {getattr(self, name)}")
-        for name in ("nms_radius", "footprint", "edge_radius", "rim_band", "finger_snap"):
+        for name in ("nms_radius", "footprint", "edge_radius", "rim_band", "finger_snap", "perimeter_band"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(self, name)}")
         if not 1 <= len(self.fingers) <= 3:
@@ -161,7 +168,7 @@ def propose(kin: HandKinematics, points: np.ndarray, normals: np.ndarray, seed: 
     Raises
     ------
     NotImplementedError
-        For categories 2 and 3.
+        For category 3 (two hands: :mod:`aa_core.hand.bimanual`).
     ConfigError
         Unknown category, bad parameters, or a hand without the tip spheres.
     """
@@ -170,7 +177,7 @@ def propose(kin: HandKinematics, points: np.ndarray, normals: np.ndarray, seed: 
         if c not in CATEGORIES:
             raise ConfigError(f"proposals: unknown category {c}, expected one of {sorted(CATEGORIES)}")
         if c not in BUILT:
-            # 2 needs the support plane below the part; 3 pairs two hands across side anchors
+            # 3 pairs two hands across side anchors
             raise NotImplementedError(f"hand proposal category {c} ({CATEGORIES[c]}) is not built yet")
     points = np.asarray(points, float).reshape(-1, 3)
     normals = np.asarray(normals, float).reshape(-1, 3)
@@ -184,6 +191,8 @@ def propose(kin: HandKinematics, points: np.ndarray, normals: np.ndarray, seed: 
         if c == 1:
             found = _rims(points, normals, tree, hand, params, max_width, rng,
                           float(points[:, 2].max()) if top is None else float(top))
+        elif c == 2:
+            found = _lower_edges(points, normals, tree, hand, params, max_width, rng)
         else:
             found = _convex_holds(points, normals, tree, hand, params, max_width, rng)
         if not found:
@@ -210,7 +219,7 @@ def _partner(i, points, normals, tree, params, max_width, allowed=None):
     opp = normals[near] @ normals[i]
     # the pair squeezes along its axis: both normals point out along it
     along = np.minimum(-(axis @ normals[i]), np.einsum("ij,ij->i", axis, normals[near]))
-    ok = (opp <= params.antipodal_dot) & (along >= params.axis_cos)
+    ok = (opp <= -params.antipodal_cos) & (along >= params.axis_cos)
     if not np.any(ok):
         return None
     score = -opp[ok] + along[ok]
@@ -244,6 +253,41 @@ def _rims(points, normals, tree, hand, params, max_width, rng, top):
         if prop is not None:
             height = 1.0 - (top - 0.5 * (points[i, 2] + points[j, 2])) / params.rim_band
             found.append((s + height, prop))
+    return found
+
+
+def _outline_depth(points: np.ndarray) -> np.ndarray:
+    """(n,) horizontal distance of each point inside the convex outline of all of them seen from above."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points[:, :2])
+    except (QhullError, ValueError):
+        return np.zeros(len(points))   # a degenerate outline (a line): every point is on it
+    return np.maximum(0.0, np.min(-(points[:, :2] @ hull.equations[:, :2].T + hull.equations[:, 2]), axis=1))
+
+
+def _lower_edges(points, normals, tree, hand, params, max_width, rng):
+    bottom = float(points[:, 2].min())
+    down = normals[:, 2] < -(1.0 - params.horizontal_tol)
+    usable = down & (points[:, 2] <= bottom + params.rim_band) & (_outline_depth(points) <= params.perimeter_band)
+    upward = normals[:, 2] > 1.0 - params.horizontal_tol
+    centre = points.mean(axis=0)
+    found = []
+    for j in _subset(np.flatnonzero(usable), params.candidates, rng):
+        hit = _partner(j, points, normals, tree, params, max_width, upward)
+        if hit is None:
+            continue
+        i, s = hit
+        out = (0.5 * (points[i] + points[j]) - centre) * [1.0, 1.0, 0.0]
+        if np.linalg.norm(out) < 1e-9:
+            continue   # under the middle: no edge to come in from
+        out /= np.linalg.norm(out)
+        prop = _place(hand, points, normals, tree, params, i, j, points[j] - points[i], out)
+        if prop is not None:
+            # closest to the outline first: the fingers reach under less
+            depth = np.linalg.norm((points[j] - centre) * [1.0, 1.0, 0.0])
+            found.append((s + depth / max(np.ptp(points[:, :2], axis=0).max(), 1e-9), prop))
     return found
 
 

@@ -40,10 +40,11 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation, Slerp
 
-from aa_core.embodiment import build_block
 from aa_core.errors import AssetError, ConfigError, SimulationError
 from aa_core.hand.kinematics import HandKinematics
-from aa_core.hand.optimizer import HandGrasp
+# the blocks' readers live apart so that reading an embodiment file does not load PyBullet
+from aa_core.hand.protocol import HandValidationParams, RobustnessParams  # noqa: F401
+from aa_core.hand.optimizer import HandGrasp, closing_direction
 from aa_core.hand.sdf import ObjectSdf
 from aa_core.physics.hand_world import (APPROACH_MOVE_TOL, GRAVITY, HAND_CONSTRAINT_FORCE, HAND_ERP, DirectWorld,
                                         ShapeCache, min_jerk)
@@ -79,60 +80,6 @@ PARK = (0.0, 0.0, 10.0)
 FAILURES = ("joint_limits", "penetration_at_start", "self_collision", "object_moved_on_approach",
             "no_contact_after_squeeze", "dropped")
 _IDENTITY = (0.0, 0.0, 0.0, 1.0)
-
-
-@dataclass(frozen=True)
-class HandValidationParams:
-    """The ``validation`` block of a multi-finger skill (see ``config/embodiments/allegro_right.yaml``)."""
-
-    protocol: str
-    time_step: float
-    pregrasp_steps: int
-    grasp_steps: int
-    squeeze_steps: int
-    settle_steps: int
-    hold_steps: int
-    lift_height: float
-    lift_steps: int
-    max_drop: float
-    penetration_tol: float
-
-    @classmethod
-    def from_block(cls, block: dict, where: str = "validation") -> "HandValidationParams":
-        params = build_block(cls, block, where)
-        if params.protocol != "floating_hand_lift":
-            raise ConfigError(f"{where}.protocol: expected 'floating_hand_lift', got {params.protocol!r}")
-        if not params.time_step > 0:
-            raise ConfigError(f"{where}.time_step: must be > 0, got {params.time_step}")
-        for key in ("grasp_steps", "squeeze_steps", "lift_steps"):
-            if getattr(params, key) < 1:
-                raise ConfigError(f"{where}.{key}: must be >= 1, got {getattr(params, key)}")
-        for key in ("pregrasp_steps", "settle_steps", "hold_steps"):
-            if getattr(params, key) < 0:
-                raise ConfigError(f"{where}.{key}: must be >= 0, got {getattr(params, key)}")
-        for key in ("lift_height", "max_drop", "penetration_tol"):
-            if getattr(params, key) < 0:
-                raise ConfigError(f"{where}.{key}: must be >= 0, got {getattr(params, key)}")
-        return params
-
-
-@dataclass(frozen=True)
-class RobustnessParams:
-    """The ``robustness`` block: ``gravity_directions`` loads of ``gravity_scale`` g, ``gravity_steps`` each."""
-
-    gravity_directions: int
-    gravity_scale: float
-    gravity_steps: int
-    slip_tol: float
-
-    @classmethod
-    def from_block(cls, block: dict, where: str = "robustness") -> "RobustnessParams":
-        params = build_block(cls, block, where)
-        if params.gravity_directions < 1 or params.gravity_steps < 1:
-            raise ConfigError(f"{where}: gravity_directions and gravity_steps must be >= 1")
-        if not params.gravity_scale > 0 or not params.slip_tol > 0:
-            raise ConfigError(f"{where}: gravity_scale and slip_tol must be > 0")
-        return params
 
 
 @dataclass(frozen=True)
@@ -190,27 +137,15 @@ class RobustnessResult:
         return all(self.held)
 
 
-def squeeze_targets(kin: HandKinematics, grasp: HandGrasp, angle: float = SQUEEZE_ANGLE) -> np.ndarray:
+def squeeze_targets(kin: HandKinematics, grasp: HandGrasp, angle: float = None) -> np.ndarray:
     """(m,) joint targets ``angle`` past ``grasp.q`` along each contacting finger's closing direction.
 
-    The closing direction of a finger is the joint motion that pushes its
-    contact spheres into the object: ``sum_c J_c^T (-n_c)`` over its contacts
-    (``J_c`` the sphere's joint Jacobian, ``n_c`` the outward normal), scaled
-    so its largest joint moves ``angle``. Fingers without a contact keep their
-    grasp joints. Targets stay within the limits.
+    :func:`~aa_core.hand.optimizer.closing_direction` scaled so each finger's
+    largest joint moves ``angle``; fingers without a contact keep their grasp
+    joints. Targets stay within the limits.
     """
-    _, jac = kin.sphere_jacobian(grasp.wrist, grasp.q)
-    push = np.zeros(kin.n_joints)
-    for c in grasp.contacts:
-        i = kin.sphere_names.index(c.sphere)
-        push += jac[i, :, 6:].T @ -np.asarray(c.normal, dtype=float)
-    joints = kin.hand.joints
-    delta = np.zeros(kin.n_joints)
-    for finger_joints in kin.hand.fingers.values():
-        idx = [joints.index(j) for j in finger_joints]
-        largest = np.abs(push[idx]).max()
-        if largest > 1e-9:
-            delta[idx] = angle * push[idx] / largest
+    angle = SQUEEZE_ANGLE if angle is None else angle
+    delta = angle * closing_direction(kin, grasp.wrist, grasp.q, grasp.contacts)
     return np.clip(grasp.q + delta, kin.lower, kin.upper)
 
 

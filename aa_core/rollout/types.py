@@ -1,6 +1,6 @@
 """What one rollout episode produces: the record every consumer of rollouts reads.
 
-:meth:`aa_core.skills.grasp.executor.EpisodeRunner.run` fills a :class:`Rollout`; the rollout node
+:meth:`aa_core.rollout.episode.ArmEpisodeRunner.run` (every skill's executor) fills a :class:`Rollout`; the rollout node
 turns it into an ``aa_interfaces/Rollout`` message, records it and derives
 VQA pairs (:func:`aa_core.rollout.metrics.vqa_pairs`) and metrics from it.
 Poses are world poses (the robot base frame of the embodiment file's

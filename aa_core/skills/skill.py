@@ -75,6 +75,15 @@ class Skill(abc.ABC):
         ``"module:Class"`` of its full-robot executor for rollouts (a class
         with the :class:`aa_core.skills.grasp.executor.EpisodeRunner`
         contract), or None when the family has none yet.
+    symmetric_hand : bool
+        The hand is the same turned 180 deg about its approach axis (a
+        parallel jaw: the fingers swap), so diversity clustering counts the two
+        orientations as one grasp; False for hands without that symmetry.
+    optimize_batch : int
+        Candidates per optimizer request at most: a skill whose optimization
+        takes long per candidate asks for smaller requests, which keeps each
+        within the coordinator's service timeout and lets a cancel land
+        between them.
     """
 
     name: str = ""
@@ -82,6 +91,8 @@ class Skill(abc.ABC):
     affordances: Tuple[str, ...] = ()
     paper: PaperFigures
     executor: Optional[str] = None
+    symmetric_hand: bool = True
+    optimize_batch: int = 1000
 
     # -- configuration ------------------------------------------------------
 
@@ -148,8 +159,8 @@ class Skill(abc.ABC):
 
     def step_rate(self, emb: Any, seconds: float) -> Optional[float]:
         """Median raw ``stepSimulation`` rate (steps/s, one core) of this skill's world holding
-        pybullet_data's mug as a passing candidate leaves it, for the bench's bound; None if
-        the skill cannot measure one."""
+        a reference object (pybullet_data's mug, unless the skill says otherwise) as a passing
+        candidate leaves it, for the bench's bound; None if the skill cannot measure one."""
         return None
 
     @abc.abstractmethod

@@ -137,13 +137,14 @@
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
           max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
-          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          antipodal_cos: 0.85                  # thumb and finger normals at least this opposed (-n_i . n_j)
           axis_cos: 0.9                        # contact normals this aligned with the pair axis
-          rim_band: 0.015                      # m below the top holding rim contacts
+          rim_band: 0.015                      # m below the top holding rim contacts (above the bottom: lower edges)
+          perimeter_band: 0.03                 # m inside the outline a lower-edge finger contact may lie
           horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
           edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
           edge_radius: 0.005                   # m
-          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_spacing: 0.04                 # m between neighbouring fingertips on the far side (about the hand's own)
           finger_snap: 0.008                   # m a fingertip target may move to a surface sample
           max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
           fingers: [index, middle]             # fingertips opposite the thumb
@@ -157,6 +158,7 @@
           inactive_clearance: 0.004            # m kept from the object by spheres not in contact
           palm_clearance: 0.010                # m kept from the object by palm spheres
           self_collision_margin: 0.002         # m kept between spheres of different fingers
+          contact_gap: 0.002                   # m the optimized contacts stand off the surface; the squeeze closes it
         validation:                            # floating hand in PyBullet
           protocol: floating_hand_lift
           time_step: 0.004166666666666667      # 240 Hz
@@ -175,6 +177,13 @@
           gravity_scale: 1.5                   # load in g along each direction
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
+        augmentation:                          # jittered copies of validated grasps, optimized and validated again
+          max_parents: 10                      # best validated grasps per asset that get augmented (0: off)
+          per_parent: 2                        # jittered starts each
+          position_sigma: 0.005                # m, wrist position jitter (per axis)
+          rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)
+          joint_sigma: 0.05                    # rad, joint offsets (clipped to the limits)
+          contact_sigma: 0.003                 # m, contact targets moved in their tangent plane
       bi_dex_grasp:                        # two floating hands lifting together
         sdf:                                   # object signed distance field, outside positive
           resolution: 0.005                    # m per voxel
@@ -188,13 +197,14 @@
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
           max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
-          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          antipodal_cos: 0.85                  # thumb and finger normals at least this opposed (-n_i . n_j)
           axis_cos: 0.9                        # contact normals this aligned with the pair axis
-          rim_band: 0.015                      # m below the top holding rim contacts
+          rim_band: 0.015                      # m below the top holding rim contacts (above the bottom: lower edges)
+          perimeter_band: 0.03                 # m inside the outline a lower-edge finger contact may lie
           horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
           edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
           edge_radius: 0.005                   # m
-          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_spacing: 0.04                 # m between neighbouring fingertips on the far side (about the hand's own)
           finger_snap: 0.008                   # m a fingertip target may move to a surface sample
           max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
           fingers: [index, middle]             # fingertips opposite the thumb
@@ -208,6 +218,8 @@
           inactive_clearance: 0.004            # m kept from the object by spheres not in contact
           palm_clearance: 0.010                # m kept from the object by palm spheres
           self_collision_margin: 0.002         # m kept between spheres of different fingers
+          contact_gap: 0.004                   # m the optimized contacts stand off the surface; the squeeze closes it
+                                               # (a flat side hold lays links along the side whose boxes reach past their spheres)
         validation:                            # floating hand in PyBullet
           protocol: floating_hand_lift
           time_step: 0.004166666666666667      # 240 Hz
@@ -226,5 +238,16 @@
           gravity_scale: 1.5                   # load in g along each direction
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
-        pairing:
+        pairing:                               # the two hands of a pair (aa_core/hand/bimanual.py)
+          partner: allegro_right              # embodiment file of the other hand, same config folder
           min_wrist_separation: 0.10           # m between the two wrists
+          max_combined_penetration: 0.006      # m, both hands' deepest sphere in the object, added
+          height_tol: 0.03                     # m between the two hands' contact heights
+          opposite_cos: 0.85                   # opposite sides' outward directions at least this opposed (-n_l . n_r)
+          palm_facing_cos: 0.7                 # side holds: optimized palm normals at least this opposed
+          min_span: 0.06                       # m between opposite sides; narrower fits one hand
+          max_span: 0.8                        # m between opposite sides two arms reach around
+          section_ratio: 0.5                   # side holds: the two flat patches' extents at least this ratio
+          min_section: 0.02                    # m, smallest extent of a flat side patch under a palm
+          finger_tilts: [0.0, 0.5, -0.5]       # rad, side-hold fingers from horizontal about the palm normal
+          max_pairs: 24                        # pairs kept per category

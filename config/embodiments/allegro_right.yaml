@@ -133,13 +133,14 @@
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
           max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
-          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          antipodal_cos: 0.85                  # thumb and finger normals at least this opposed (-n_i . n_j)
           axis_cos: 0.9                        # contact normals this aligned with the pair axis
-          rim_band: 0.015                      # m below the top holding rim contacts
+          rim_band: 0.015                      # m below the top holding rim contacts (above the bottom: lower edges)
+          perimeter_band: 0.03                 # m inside the outline a lower-edge finger contact may lie
           horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
           edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
           edge_radius: 0.005                   # m
-          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_spacing: 0.04                 # m between neighbouring fingertips on the far side (about the hand's own)
           finger_snap: 0.008                   # m a fingertip target may move to a surface sample
           max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
           fingers: [index, middle]             # fingertips opposite the thumb
@@ -153,6 +154,7 @@
           inactive_clearance: 0.004            # m kept from the object by spheres not in contact
           palm_clearance: 0.010                # m kept from the object by palm spheres
           self_collision_margin: 0.002         # m kept between spheres of different fingers
+          contact_gap: 0.002                   # m the optimized contacts stand off the surface; the squeeze closes it
         validation:                            # floating hand in PyBullet
           protocol: floating_hand_lift
           time_step: 0.004166666666666667      # 240 Hz
@@ -171,6 +173,13 @@
           gravity_scale: 1.5                   # load in g along each direction
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
+        augmentation:                          # jittered copies of validated grasps, optimized and validated again
+          max_parents: 10                      # best validated grasps per asset that get augmented (0: off)
+          per_parent: 2                        # jittered starts each
+          position_sigma: 0.005                # m, wrist position jitter (per axis)
+          rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)
+          joint_sigma: 0.05                    # rad, joint offsets (clipped to the limits)
+          contact_sigma: 0.003                 # m, contact targets moved in their tangent plane
       bi_dex_grasp:                        # two floating hands lifting together
         sdf:                                   # object signed distance field, outside positive
           resolution: 0.005                    # m per voxel
@@ -184,13 +193,14 @@
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
           max_width: 0.0                       # m; 0: the relaxed hand's span less two tip radii
-          antipodal_dot: -0.85                 # thumb and finger normals at most this aligned
+          antipodal_cos: 0.85                  # thumb and finger normals at least this opposed (-n_i . n_j)
           axis_cos: 0.9                        # contact normals this aligned with the pair axis
-          rim_band: 0.015                      # m below the top holding rim contacts
+          rim_band: 0.015                      # m below the top holding rim contacts (above the bottom: lower edges)
+          perimeter_band: 0.03                 # m inside the outline a lower-edge finger contact may lie
           horizontal_tol: 0.35                 # |n_z| below this counts as horizontal
           edge_dot: 0.7                        # neighbour normals below this mark a sharp edge
           edge_radius: 0.005                   # m
-          finger_spacing: 0.025                # m between neighbouring fingertips on the far side
+          finger_spacing: 0.04                 # m between neighbouring fingertips on the far side (about the hand's own)
           finger_snap: 0.008                   # m a fingertip target may move to a surface sample
           max_backoff: 0.04                    # m the wrist may retreat before the fingers stop reaching
           fingers: [index, middle]             # fingertips opposite the thumb
@@ -204,6 +214,8 @@
           inactive_clearance: 0.004            # m kept from the object by spheres not in contact
           palm_clearance: 0.010                # m kept from the object by palm spheres
           self_collision_margin: 0.002         # m kept between spheres of different fingers
+          contact_gap: 0.004                   # m the optimized contacts stand off the surface; the squeeze closes it
+                                               # (a flat side hold lays links along the side whose boxes reach past their spheres)
         validation:                            # floating hand in PyBullet
           protocol: floating_hand_lift
           time_step: 0.004166666666666667      # 240 Hz
@@ -222,5 +234,65 @@
           gravity_scale: 1.5                   # load in g along each direction
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
-        pairing:
+        pairing:                               # the two hands of a pair (aa_core/hand/bimanual.py)
+          partner: allegro_left              # embodiment file of the other hand, same config folder
           min_wrist_separation: 0.10           # m between the two wrists
+          max_combined_penetration: 0.006      # m, both hands' deepest sphere in the object, added
+          height_tol: 0.03                     # m between the two hands' contact heights
+          opposite_cos: 0.85                   # opposite sides' outward directions at least this opposed (-n_l . n_r)
+          palm_facing_cos: 0.7                 # side holds: optimized palm normals at least this opposed
+          min_span: 0.06                       # m between opposite sides; narrower fits one hand
+          max_span: 0.8                        # m between opposite sides two arms reach around
+          section_ratio: 0.5                   # side holds: the two flat patches' extents at least this ratio
+          min_section: 0.02                    # m, smallest extent of a flat side patch under a palm
+          finger_tilts: [0.0, 0.5, -0.5]       # rad, side-hold fingers from horizontal about the palm normal
+          max_pairs: 24                        # pairs kept per category
+    # The full robot for rollouts (aa_rollout_node): pybullet_data's Panda arm with this hand on its
+    # flange, fixed at arm.base_* on a table whose top is the plane z = 0. The two URDFs are joined when
+    # a rollout starts (aa_core/arm/composition.py): the arm's links panda_link0..panda_link8 (the
+    # Panda hand below the flange is left off) and the whole hand, its root fixed so that `wrist` sits
+    # at hand_mount.xyz / rpy in panda_link8.
+    arm:
+      urdf: pybullet_data://franka_panda/panda.urdf
+      hand_mount:
+        effector: allegro_right              # the end effector whose URDF goes on the flange
+        parent: panda_link8                  # the Panda's flange frame (z out of the flange face)
+        link: wrist                          # hand link placed at xyz / rpy in parent: the palm's bottom face
+        # The wrist face flat on the flange face (no adapter plate modelled), the hand's axes those of the
+        # Panda hand (panda_hand_joint: -45 deg about the flange axis): the fingers point out along the
+        # flange axis, where the Panda's fingers point, and the palm normal (+x) is the Panda hand's x, so
+        # the home pose holds the hand fingers down, palm facing away from the robot.
+        xyz: [0.0, 0.0, 0.0]
+        rpy: [0.0, 0.0, -0.7853981633974483]
+      base_position: [0.0, 0.0, 0.0]
+      base_quat: [0.0, 0.0, 0.0, 1.0]      # x, y, z, w
+      arm_joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+      home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+      joint_margin: 0.01                   # rad kept from each URDF position limit
+      acceleration_limits: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2 (Franka datasheet)
+      velocity_scale: 0.5                  # of the URDF velocity limits
+      acceleration_scale: 0.3              # of acceleration_limits
+      position_gain: 0.3                   # PyBullet position control gains (0, 1]
+      velocity_gain: 1.0
+    execution:                             # aa_core/skills/dex_grasp/executor.py
+      pregrasp_distance: 0.10              # m the wrist starts back from the candidate's pregrasp, against the approach
+      lift_height: 0.20                    # m straight up after the squeeze
+      success_height: 0.15                 # m the object must have risen after the hold
+      close_steps: 120                     # squeeze: joints ramped to the squeeze targets over half, then held
+      hold_steps: 240                      # at the top of the lift
+      settle_steps: 240                    # the scene settles under gravity before the robot moves
+      collision_margin: 0.005              # m between robot and scene while planning
+      planning_time: 1.0                   # s OMPL may search per path
+      planning_resolution: 0.01            # rad between collision-checked states
+      max_attempts: 5                      # candidates executed per episode
+      max_candidates: 60                   # candidates considered per episode (infeasible ones included)
+      drop_after: 2                        # failed executions, without a success, that drop a candidate
+    scene:
+      table_size: [1.6, 1.6, 0.05]         # m
+      table_center: [0.4, 0.0]             # m; the top is at z = 0
+      object_x: [0.45, 0.65]               # m, object placement in front of the robot
+      object_y: [-0.20, 0.20]
+      mass_scale: [0.8, 1.2]               # of the asset's mass
+      max_distractors: 2                   # boxes on the table, 0..max per episode
+      distractor_size: [0.03, 0.06]        # m edge
+      distractor_clearance: 0.06           # m kept between a distractor and the object's footprint

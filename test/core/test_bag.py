@@ -495,3 +495,77 @@ def test_a_writer_records_each_topics_offered_qos_when_the_caller_names_none(tmp
     assert offered[BANK_TOPIC][0].durability == QosDurability.TRANSIENT_LOCAL
     assert offered[BANK_TOPIC][0].depth == graph_qos.BANK_QOS.depth
     assert offered[bagmod.topic_name(graph_qos.ROLLOUT_TOPIC)][0].depth == graph_qos.ROLLOUT_QOS.depth
+
+
+def _rosbags_store(type_name: str, definition: str):
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(definition, type_name))
+    return store
+
+
+def _retyped(value, store):
+    """A rosbags message (or value) rebuilt with the classes of ``store``: fields it lacks are dropped."""
+    import dataclasses
+
+    if isinstance(value, (list, tuple)):
+        return [_retyped(v, store) for v in value]
+    if not dataclasses.is_dataclass(value):
+        return value
+    cls = store.types[value.__msgtype__]
+    return cls(**{f.name: _retyped(getattr(value, f.name), store) for f in dataclasses.fields(cls)})
+
+
+def test_banks_from_before_contact_links_and_spheres_still_read(tmp_path):
+    """A CandidateBank recorded when CandidateParams had no contact_links / contact_spheres.
+
+    The fields were appended to a type nested two levels down, so every candidate's later
+    fields (trajectory, validation, diversity) and every later candidate sit 8 bytes earlier
+    in the old CDR than the installed type expects."""
+    from mcap.writer import Writer
+
+    from aa_interfaces.msg import Waypoint
+
+    bank = make_bank(1)
+    for k, cand in enumerate(bank.candidates):
+        cand.params.joint_names = ["joint_0.0", "joint_1.0"]
+        cand.params.joint_positions = [0.1 * k, 0.2]
+        cand.trajectory.family = "pregrasp-grasp-squeeze-lift"
+        cand.trajectory.waypoints = [Waypoint(label="grasp", time_from_start=0.5, joint_positions=[0.3, 0.4])]
+        cand.diversity.contact_mode = "convex_hold"
+    name = "aa_interfaces/msg/CandidateBank"
+    now = message_definition(name)
+    assert "string[] contact_links" in now and "string[] contact_spheres" in now
+    old = "\n".join(line for line in now.splitlines()
+                    if not line.startswith(("string[] contact_links", "string[] contact_spheres")))
+    # the old payload, made by an independent encoder from the old definition
+    data = _rosbags_store(name, old).serialize_cdr(
+        _retyped(_rosbags_store(name, now).deserialize_cdr(bagmod._serialize(bank), name), _rosbags_store(name, old)),
+        name)
+    assert len(data) == len(bagmod._serialize(bank)) - 8 * len(bank.candidates)
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2")
+        channel = w.register_channel(BANK_TOPIC, "cdr", w.register_schema(name, "ros2msg", old.encode()))
+        w.add_message(channel, log_time=5, data=bytes(data), publish_time=5)
+        w.finish()
+    # the installed type cannot take the old bytes as they are
+    from rclpy.serialization import deserialize_message
+    try:
+        as_is = deserialize_message(bytes(data), CandidateBank)
+    except Exception:  # noqa: BLE001 - any failure to decode shows the same
+        as_is = None
+    assert as_is != bank
+    ((topic, type_name, stamp, back),) = list(read_messages(path))
+    assert (topic, type_name, stamp) == (BANK_TOPIC, name, 5)
+    assert back == bank
+    assert [list(c.params.contact_links) for c in back.candidates] == [[], []]
+    assert back.candidates[1].trajectory.waypoints[0].joint_positions.tolist() == [0.3, 0.4]
+
+    from aa_ros.conversions import candidates_from_msg
+
+    core = candidates_from_msg(back.candidates)
+    assert [c.params.contact_spheres for c in core] == [(), ()]
+    assert core[1].params.joint_positions == (0.1, 0.2) and core[0].diversity.contact_mode == "convex_hold"

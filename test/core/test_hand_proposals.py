@@ -46,7 +46,7 @@ def shapes(hand, cube, mug):
 def test_proposals_are_spread_on_the_surface_with_opposing_contacts(hand, shapes, shape):
     _, kin = hand
     mesh, props = shapes[shape]
-    assert {p.category for p in props} == {1, 4}
+    assert {1, 4} <= {p.category for p in props}
     surface = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     top = mesh.vertices[:, 2].max()
     for cat in (1, 4):
@@ -93,12 +93,29 @@ def test_an_anchor_restricts_the_samples(hand, cube):
     assert np.allclose(points[:, 2], SIDE / 2) and np.allclose(normals, [0, 0, 1])
 
 
-def test_unbuilt_categories_say_so(hand, cube):
+def test_the_bimanual_category_is_not_a_single_hand_one(hand, cube):
     _, kin = hand
     points, normals = sample_surface(cube, 100, np.random.default_rng(0))
-    for cat in (2, 3):
-        with pytest.raises(NotImplementedError):
-            propose(kin, points, normals, 0, PARAMS, categories=(cat,))
+    with pytest.raises(NotImplementedError, match="bimanual"):
+        propose(kin, points, normals, 0, PARAMS, categories=(3,))
+
+
+def test_lower_edge_proposals_reach_under_the_rim_of_a_plate(hand):
+    _, kin = hand
+    plate = trimesh.creation.box([0.16, 0.12, 0.015])
+    points, normals = sample_surface(MeshData(plate.vertices, plate.faces), PARAMS.samples, np.random.default_rng(1))
+    props = propose(kin, points, normals, 1, PARAMS, categories=(2,))
+    assert len(props) >= 4 and {p.category for p in props} == {2}
+    for cp in props:
+        thumb, fingers = cp.proposal.targets[0], cp.proposal.targets[1:]
+        # thumb on the top face, fingertips under the bottom, all near the outline
+        assert thumb.normal[2] > 0.9 and all(t.normal[2] < -0.9 for t in fingers)
+        pts = np.array([t.point for t in cp.proposal.targets])
+        inside = np.min(np.array([0.08, 0.06]) - np.abs(pts[:, :2]), axis=1)
+        assert inside[1:].max() <= PARAMS.perimeter_band + 1e-9
+        # the wrist comes in from outside that edge, palm facing inwards
+        wrist = cp.proposal.wrist[:3, 3]
+        assert np.any(np.abs(wrist[:2]) > np.array([0.08, 0.06]))
 
 
 def test_a_cube_proposal_optimizes_into_contact(hand, cube, shapes):

@@ -176,9 +176,10 @@ def test_joint_limit_violations_are_refused(setup, world):
 
 def test_fingers_folded_into_each_other_are_refused(setup, world):
     kin, _, sdf, grasp = setup
-    # index and middle spread towards each other, straight: their phalanges overlap
-    idx = [kin.hand.joints.index(j) for j in ("joint_0.0", "joint_1.0", "joint_4.0", "joint_5.0")]
-    folded = _with_joints(grasp, idx, [kin.lower[idx[0]], 0.0, kin.upper[idx[2]], 0.0])
+    # index and middle spread towards each other and half curled: their phalanges cross (7 mm)
+    names = ("joint_0.0", "joint_1.0", "joint_2.0", "joint_3.0", "joint_4.0", "joint_5.0", "joint_6.0", "joint_7.0")
+    idx = [kin.hand.joints.index(j) for j in names]
+    folded = _with_joints(grasp, idx, [kin.lower[idx[0]], 0.5, 0.5, 0.5, kin.upper[idx[4]], 0.5, 0.5, 0.5])
     verdict = world.validate(folded, sdf)
     assert verdict.failure_reason == "self_collision" and verdict.self_penetration > 0.001, verdict
 

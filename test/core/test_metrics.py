@@ -1,7 +1,7 @@
 import pytest
 
 from aa_cli.main import expand_assets
-from aa_core.banks.metrics import PairFigures, skill_rows
+from aa_core.banks.metrics import PairFigures, skill_rows, stopped_at
 
 
 def test_paper_metrics_from_pairs():
@@ -26,6 +26,17 @@ def test_paper_metrics_from_pairs():
     assert b.median_clusters is None
     # Without a batch wall clock, the pairs' own times add up.
     assert skill_rows(pairs)["grasp"].ann_per_min == pytest.approx(60 * 20 / 20)
+
+
+def test_the_bench_names_where_an_asset_retained_nothing():
+    def pair(**kw):
+        return PairFigures(asset="a", skill="dex_grasp", succeeded=kw.pop("ok", True), **kw)
+
+    assert stopped_at(pair(generated=0)) == "no proposal"
+    assert stopped_at(pair(generated=9, geometry_feasible=9, ik_feasible=0)) == "optimizer"
+    assert stopped_at(pair(generated=9, geometry_feasible=9, ik_feasible=8, physics_validated=0)) == "validation"
+    assert stopped_at(pair(generated=9, geometry_feasible=9, ik_feasible=8, physics_validated=3, retained=2)) == ""
+    assert stopped_at(pair(ok=False)) == "request failed"
 
 
 def test_asset_lists_globs_and_files(tmp_path):

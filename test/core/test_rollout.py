@@ -18,7 +18,8 @@ from aa_core.embodiment import _arm_blocks, read_ros_params
 from aa_core.errors import ConfigError
 from aa_core.skills.grasp.protocol import FloatingGripperSim, GraspTrial
 from aa_core.banks.ranking import ranked_candidates
-from aa_core.skills.grasp.executor import EpisodeRunner, approach_side
+from aa_core.rollout.episode import approach_side
+from aa_core.skills.grasp.executor import EpisodeRunner
 from aa_core.rollout.metrics import DropTracker, collection_metrics, vqa_pairs
 from aa_core.rollout.types import Rollout, RolloutAttempt
 from aa_core.schema import Bank, Funnel, Params, Pose

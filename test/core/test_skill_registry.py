@@ -10,10 +10,12 @@ from aa_core import skills
 from aa_core.embodiment import CONFIG_DIR, load_embodiment
 from aa_core.errors import ConfigError
 from aa_core.grounding.affordances import AFFORDANCES
+from aa_core.assets.loading import load_asset
 from aa_core.grounding.anchoring import as_anchor_labels
 from aa_core.schema import SKILLS
 from aa_core.skills.skill import PaperFigures, Skill
-from aa_testing import run_stages
+from aa_testing import DATA, run_stages
+from test_bi_dex_grasp import make_box
 from test_bimanual import make_plate
 
 SKILLS_DIR = pathlib.Path(skills.__file__).parent
@@ -36,6 +38,8 @@ def test_each_skill_is_complete(name):
     assert skill.end_effectors >= 1
     assert skill.affordances and set(skill.affordances) <= set(AFFORDANCES)
     assert isinstance(skill.paper, PaperFigures) and 0 < skill.paper.pass_rate <= 100
+    assert isinstance(skill.symmetric_hand, bool) and isinstance(skill.optimize_batch, int) \
+        and skill.optimize_batch >= 1
     if skill.executor is not None:
         module, _, cls = skill.executor.partition(":")
         runner = getattr(importlib.import_module(module), cls)
@@ -64,14 +68,27 @@ def test_every_embodiment_file_configures_the_skills_it_serves():
                 skills.REGISTRY[name].configure(emb)
 
 
+def serving(name: str) -> str:
+    """The Panda if it serves skill ``name``, else the first embodiment file that does."""
+    files = sorted(p.stem for p in (CONFIG_DIR / "embodiments").glob("*.yaml"))
+    return next(e for e in ["franka_panda"] + files if name in load_embodiment(e).skills)
+
+
+# pybullet_data gives the mug 1 kg, more than the hand's fingertip grasps hold, and a 2 cm plate
+# leaves two hands no side or rim pairs: a light Jenga block for one hand, a box for two
+HAND_ASSETS = {"dex_grasp": lambda: load_asset(str(DATA / "jenga" / "jenga.urdf")), "bi_dex_grasp": make_box}
+
+
 @pytest.fixture(scope="module")
 def worked(mug):
     """Each skill's stages run on a small budget: mug for one hand, a 30 cm plate for two."""
-    emb_file = load_embodiment("franka_panda")
     out = {}
     for name, skill in skills.REGISTRY.items():
-        emb = skill.configure(emb_file)
-        asset = mug if skill.end_effectors == 1 else make_plate()
+        emb = skill.configure(load_embodiment(serving(name)))
+        if name in HAND_ASSETS:
+            asset = HAND_ASSETS[name]()
+        else:
+            asset = mug if skill.end_effectors == 1 else make_plate()
         anchors = as_anchor_labels([f"{asset.asset_id}/part_{j}" for j in range(len(asset.collision_parts))])
         generated, optimized, feasible, validated = run_stages(skill, emb, asset, anchors, 150, 4, LOG)
         out[name] = (skill, emb, generated, optimized, feasible, validated)
@@ -115,3 +132,5 @@ def test_the_bench_bound_is_measured_by_a_skill_world():
 
     bound = measure_bound("franka_panda", list(skills.REGISTRY), seconds=0.3)
     assert bound["skill"] in skills.REGISTRY and bound["steps_per_second"] > 100
+    # a skill the embodiment does not serve is passed over, not configured
+    assert measure_bound("franka_panda", ["dex_grasp", "grasp"], seconds=0.3)["skill"] == "grasp"

@@ -272,6 +272,105 @@ def test_a_second_gripper_gets_its_own_bank_validated_with_it(ros, mug_response,
     assert r.bag_path != mug_response.bag_path
 
 
+DEX_BUDGET = 24
+
+
+def _dex_asset():
+    from aa_testing import DATA
+
+    # not the mug: pybullet_data gives it 1 kg, more than the hand's fingertip grasps hold
+    return DATA / "jenga" / "jenga.urdf"
+
+
+@pytest.fixture(scope="module")
+def dex_response(ros):
+    return _call(ros, _dex_asset(), skills=("dex_grasp",), budget=DEX_BUDGET, embodiment="allegro_right")
+
+
+def test_the_allegro_hand_gets_dex_grasp_banks_with_joints_and_contact_links(dex_response, record_property):
+    """One floating Allegro hand on a Jenga block: banks of the hand skill, every candidate in the hand
+    format, the failures in the bag's rejected bank, and the hand drawn in the markers."""
+    import pathlib
+
+    from rosbags.highlevel import AnyReader
+
+    from aa_ros import qos
+    from aa_ros.bag import read_messages, topic_name
+
+    r = dex_response
+    assert r.success, r.message
+    assert r.banks and all(b.skill == "dex_grasp" and b.embodiment == "allegro_right" and b.ee_link == "wrist"
+                           for b in r.banks)
+    assert sum(_originals(b) for b in r.banks) <= DEX_BUDGET
+    got = {}
+    for topic, _, _, msg in read_messages(pathlib.Path(r.bag_path)):
+        got.setdefault(topic, []).append(msg)
+    (rejected,) = got[topic_name(qos.REJECTED_TOPIC)]
+    assert rejected.skill == "dex_grasp"
+    retained = [c for b in r.banks for c in b.candidates]
+    everything = retained + list(rejected.candidates)
+    funnel = [b.funnel for b in r.banks]
+    generated, validated = sum(f.generated for f in funnel), sum(f.physics_validated for f in funnel)
+    record_property("dex_mug_funnel", [generated, sum(f.geometry_feasible for f in funnel), validated,
+                                       len(retained)])
+    for f in funnel:
+        assert f.generated >= f.geometry_feasible == f.ik_feasible >= f.physics_validated >= f.retained
+    assert len(rejected.candidates) == generated - validated
+    simulated = [c for c in everything if c.validation.simulated]
+    assert simulated, [c.validation.failure_reason for c in everything]
+    for c in everything:
+        p = c.params
+        assert c.skill == "dex_grasp" and c.target.kind == "hand_contacts" and list(p.end_effectors) == ["allegro_right"]
+        assert len(p.joint_names) == len(p.joint_positions) == 16
+        assert p.contact_links and len(p.contact_links) == len(p.contact_spheres) == len(p.contacts)
+        assert "thumb_tip" in p.contact_spheres and all(link.startswith("link_") for link in p.contact_links)
+    for c in simulated:
+        assert [w.label for w in c.trajectory.waypoints] == ["pregrasp", "grasp", "squeeze", "lift"]
+        assert c.validation.embodiment == "allegro_right" and c.validation.protocol == "floating_hand_lift+robustness"
+    for c in retained:
+        m = {x.name: x.value for x in c.validation.metrics}
+        assert c.validation.passed and m["gravity_tests_passed"] == m["gravity_tests_tried"] == 8
+    # an independent reader decodes the new fields from the bag's own schema
+    with AnyReader([pathlib.Path(r.bag_path)]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic_name(qos.REJECTED_TOPIC)]
+        (bank,) = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    assert [list(c.params.contact_links) for c in bank.candidates] == \
+        [list(c.params.contact_links) for c in rejected.candidates]
+    # the markers draw hands (spheres and finger chains), not parallel-jaw outlines
+    (markers,) = got[topic_name(qos.MARKER_TOPIC)]
+    drawn = [m for m in markers.markers if m.ns.startswith("dex_grasp/")]
+    assert drawn and all(len(m.points) >= 2 * 100 for m in drawn)
+
+
+def test_retained_dex_grasps_hold_again_in_a_fresh_world(dex_response, record_property):
+    """The bag's retained hand grasps, re-run in a new hand world: the lift, then gravity along new directions."""
+    import logging
+    import pathlib
+
+    from aa_core.assets.loading import load_asset
+    from aa_core.skills.dex_grasp.candidates import hand_grasp_of, refine_contacts
+    from aa_core.skills.dex_grasp.validation import DexGraspWorld
+    from aa_core.skills.grasp.validation import trial_seed
+    from aa_ros import conversions, qos
+    from aa_ros.bag import read_messages, topic_name
+
+    view = skill_view("dex_grasp", "allegro_right")
+    retained = [c for topic, _, _, msg in read_messages(pathlib.Path(dex_response.bag_path))
+                if topic == topic_name(qos.BANK_TOPIC) for c in conversions.candidates_from_msg(msg.candidates)]
+    assert len(retained) >= 5, dex_response.message
+    sample = random.Random(2).sample(retained, min(20, len(retained)))
+    held = []
+    with DexGraspWorld(view, logging.getLogger("resim")) as world:
+        world.set_object(load_asset(str(_dex_asset())))
+        for c in sample:
+            verdict = world.sim.validate(refine_contacts(hand_grasp_of(c, view.hand), world.kin, world.sdf), world.sdf)
+            # new directions: the validator drew its own from trial_seed(candidate_id)
+            held.append(verdict.passed and world.sim.robustness(view.robustness, trial_seed(c.candidate_id) + 1).passed)
+    rate = float(np.mean(held))
+    record_property("dex_resim_fresh_directions", rate)
+    assert rate >= 0.9, (rate, len(sample))
+
+
 def test_cancelling_annotate_stops_the_work(ros):
     from action_msgs.msg import GoalStatus
     from aa_testing import ActionClient

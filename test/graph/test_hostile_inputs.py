@@ -25,7 +25,8 @@ SMALL = DATA / "random_urdfs" / "000" / "000.urdf"
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A graph whose asset roots are a scratch folder and pybullet_data, with a tight triangle budget,
-    one annotation slot and one queue place, and a config folder holding two bad embodiment files."""
+    one annotation slot and one queue place, and a config folder holding two bad embodiment files
+    and one that serves no implemented skill."""
     from aa_cli.graph import Graph, random_domain
     from aa_core.embodiment import CONFIG_DIR
 
@@ -37,6 +38,10 @@ def world(tmp_path_factory):
     assert "lateral_friction: 2.0" in panda
     (cfg / "embodiments" / "negative.yaml").write_text(panda.replace("lateral_friction: 2.0",
                                                                      "lateral_friction: -3.0"))
+    # every shipped embodiment serves an implemented skill; a mobile base serves only navigation
+    (cfg / "embodiments" / "base_only.yaml").write_text(
+        "/**:\n  ros__parameters:\n    end_effectors:\n      base: {kind: mobile_base, skills: [navigation]}\n"
+        "    skills:\n      navigation: {}\n")
     domain = random_domain()
     graph = Graph(domain, validators=2, output_dir=out, config_dir=cfg, log_dir=out / "logs",
                   asset_roots=[root, DATA],
@@ -177,7 +182,7 @@ def test_bad_requests_are_refused_before_any_work(world):
     _refused(world, "bad request", "unknown embodiment", MUG_URDF, "unknown embodiment 'no_robot'",
              embodiment="no_robot")
     _refused(world, "bad request", "embodiment serving only skills not implemented yet", MUG_URDF,
-             "none of them implemented yet", embodiment="allegro_right", skills=())
+             "none of them implemented yet", embodiment="base_only", skills=())
     _refused(world, "bad request", "unparsable embodiment file", MUG_URDF,
              "cannot read parameter file", embodiment="broken")
     _refused(world, "bad request", "embodiment file with a value out of range", MUG_URDF,
