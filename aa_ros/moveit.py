@@ -2,9 +2,10 @@
 
 Only parallel-jaw skills (``grasp``, ``bi_grasp``) have a MoveIt form: a
 ``Grasp`` is one end effector's pose, approach, finger postures and retreat.
-A multi-finger hand's bank (``dex_grasp``) is refused by name: its validated
-approach turns the wrist while all the hand's joints close, which a Grasp's
-straight approach and two postures cannot state.
+A multi-finger hand's bank (``dex_grasp``) is refused by name. Its validated
+approach (the wrist straight in along the palm normal while the fingers close
+from the opened pregrasp joints to the grasp's, then the squeeze) would fit a
+Grasp's approach and two postures, but that mapping is not built yet.
 Everything a ``Grasp`` states comes from the bank and the embodiment file the
 bank was validated with, so the approach, closing and lift are the ones the
 physics check ran.

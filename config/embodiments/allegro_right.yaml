@@ -234,6 +234,13 @@
           gravity_scale: 1.5                   # load in g along each direction
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
+        augmentation:                          # jittered copies of validated pairs, each hand on its own
+          max_parents: 6                       # best validated pairs per asset that get augmented (0: off)
+          per_parent: 2                        # jittered starts each
+          position_sigma: 0.005                # m, wrist position jitter (per axis)
+          rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)
+          joint_sigma: 0.05                    # rad, joint offsets (clipped to the limits)
+          contact_sigma: 0.003                 # m, contact targets moved in their tangent plane
         pairing:                               # the two hands of a pair (aa_core/hand/bimanual.py)
           partner: allegro_left              # embodiment file of the other hand, same config folder
           min_wrist_separation: 0.10           # m between the two wrists

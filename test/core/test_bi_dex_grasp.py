@@ -320,3 +320,26 @@ def test_the_skill_validates_by_lifting_with_both_hands(view, stages):
         for side in ("_left", "_right"):
             reason = reason[:-len(side)] if reason.endswith(side) else reason
         assert c.validation.passed or reason in FAILURES + ("robustness:gravity",), reason
+
+
+def test_augmented_pairs_jitter_both_hands_of_a_validated_pair(view, box, stages):
+    _, _, validated = stages
+    passed = [c for c in validated if c.validation.passed]
+    copies = SKILL.augment(box, validated, view, 5, None)
+    a = view.augmentation
+    assert len(copies) == min(len(passed), a.max_parents) * a.per_parent
+    assert copies == SKILL.augment(box, validated, view, 5, None)
+    parents = {c.candidate_id: c for c in passed}
+    for c in copies:
+        parent = parents[c.diversity.parent_id]
+        assert c.diversity.source == "augmented" and c.stage == STAGE_GENERATED and not c.trajectory
+        assert c.candidate_id.startswith(parent.candidate_id + "-a") and c.params.end_effectors == EES
+        assert len(c.params.joint_positions) == 32 and len(c.target.points) == len(c.params.contact_spheres)
+        # both wrists moved, each a few millimetres to centimetres
+        for k in range(2):
+            moved = np.linalg.norm(np.subtract(c.params.ee_poses[k].position, parent.params.ee_poses[k].position))
+            assert 0.0 < moved < 0.1
+    # and the graph's next stage takes them: the optimizer pairs them again
+    again = SKILL.optimize(copies[:2], box, view, SKILL.optimizer_model(view), LOG)
+    assert [c.candidate_id for c in again] == [c.candidate_id for c in copies[:2]]
+    assert all(c.stage >= STAGE_IK_FEASIBLE or c.validation.failure_reason for c in again)

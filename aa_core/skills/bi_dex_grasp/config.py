@@ -14,7 +14,7 @@ import pathlib
 from dataclasses import dataclass
 from typing import Tuple
 
-from aa_core.embodiment import EmbodimentFile, load_embodiment
+from aa_core.embodiment import build_block, EmbodimentFile, load_embodiment
 from aa_core.errors import ConfigError
 from aa_core.hand.bimanual import PairingParams, handedness
 from aa_core.hand.description import MultiFingerHand, multi_finger_hand
@@ -22,11 +22,12 @@ from aa_core.hand.optimizer import OptimizerParams
 from aa_core.hand.proposals import ProposalParams
 from aa_core.hand.protocol import HandValidationParams, RobustnessParams
 from aa_core.hand.sdf import SdfParams
+from aa_core.skills.dex_grasp.config import HandAugmentation
 from aa_core.skills.dex_grasp.hand_model import kinematics
 
 
 SKILL = "bi_dex_grasp"
-BLOCKS = ("sdf", "proposals", "optimization", "validation", "robustness", "pairing")
+BLOCKS = ("sdf", "proposals", "optimization", "validation", "robustness", "augmentation", "pairing")
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,9 @@ class BiDexGraspView:
     sdf: SdfParams
     proposals: ProposalParams
     optimization: OptimizerParams
-    validation: "HandValidationParams"
-    robustness: "RobustnessParams"
+    validation: HandValidationParams
+    robustness: RobustnessParams
+    augmentation: HandAugmentation
     pairing: PairingParams
 
     @property
@@ -95,4 +97,5 @@ def bi_dex_grasp_view(emb: EmbodimentFile) -> BiDexGraspView:
         optimization=OptimizerParams.from_block(block["optimization"], f"{here}.optimization"),
         validation=HandValidationParams.from_block(block["validation"], f"{here}.validation"),
         robustness=RobustnessParams.from_block(block["robustness"], f"{here}.robustness"),
+        augmentation=build_block(HandAugmentation, block["augmentation"], f"{here}.augmentation"),
         pairing=pairing)

@@ -2,16 +2,18 @@
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING, Any, Dict, List, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from aa_core.embodiment import EmbodimentFile
 from aa_core.grounding.anchoring import AnchorLabels
+from aa_core.grounding.symmetry import SymmetryAxis
 from aa_core.schema import Asset, Candidate
 from aa_core.skills.bi_dex_grasp.config import SKILL as NAME, BiDexGraspView, bi_dex_grasp_view
 from aa_core.skills.bi_dex_grasp.generation import generate_bi_dex_candidates
 from aa_core.skills.bi_dex_grasp.optimization import BiDexOptimizerModel, optimize_bi_dex
+from aa_core.skills.dex_grasp.augmentation import augment_hands
 from aa_core.skills.dex_grasp.candidates import wrist_matrix
 from aa_core.skills.dex_grasp.hand_model import frames, kinematics
 from aa_core.skills.parallel_jaw import slip_discounted_score
@@ -32,6 +34,9 @@ class BimanualDexGrasp(Skill):
     affordances = ("grasp-for-stability",)
     paper = PaperFigures(pass_rate=27.4, ready_rate=82.4, ann_per_min=95, accept_per_ready=290, exec_rate=88.5)
     executor = None
+    symmetric_hand = False
+    # two hand optimizations a candidate, about 1.2 s: requests stay well inside the service timeout
+    optimize_batch = 32
 
     def configure(self, emb: EmbodimentFile) -> BiDexGraspView:
         return bi_dex_grasp_view(emb)
@@ -58,6 +63,12 @@ class BimanualDexGrasp(Skill):
         from aa_core.skills.bi_dex_grasp.validation import validate_bi_dex
 
         return validate_bi_dex(world, candidates, validator, emb)
+
+    def augment(self, asset: Asset, validated: Sequence[Candidate], emb: BiDexGraspView, seed: int,
+                symmetry: Optional[SymmetryAxis]) -> List[Candidate]:
+        # each hand of a validated pair jittered on its own; the pair is optimized, paired and validated again
+        return augment_hands(validated, list(zip(emb.end_effectors, emb.hands)), emb.augmentation, seed,
+                             self.rank_score, prefix=True)
 
     def rank_score(self, c: Candidate) -> float:
         return slip_discounted_score(c)

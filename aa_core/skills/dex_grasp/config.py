@@ -62,8 +62,8 @@ class DexGraspView:
     sdf: SdfParams
     proposals: ProposalParams
     optimization: OptimizerParams
-    validation: "HandValidationParams"
-    robustness: "RobustnessParams"
+    validation: HandValidationParams
+    robustness: RobustnessParams
     augmentation: HandAugmentation
     arm: Optional[Any] = None
     execution: Optional[Any] = None
