@@ -137,14 +137,13 @@ class RobustnessResult:
         return all(self.held)
 
 
-def squeeze_targets(kin: HandKinematics, grasp: HandGrasp, angle: float = None) -> np.ndarray:
+def squeeze_targets(kin: HandKinematics, grasp: HandGrasp, angle: float = SQUEEZE_ANGLE) -> np.ndarray:
     """(m,) joint targets ``angle`` past ``grasp.q`` along each contacting finger's closing direction.
 
     :func:`~aa_core.hand.optimizer.closing_direction` scaled so each finger's
     largest joint moves ``angle``; fingers without a contact keep their grasp
     joints. Targets stay within the limits.
     """
-    angle = SQUEEZE_ANGLE if angle is None else angle
     delta = angle * closing_direction(kin, grasp.wrist, grasp.q, grasp.contacts)
     return np.clip(grasp.q + delta, kin.lower, kin.upper)
 
