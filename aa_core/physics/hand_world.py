@@ -286,6 +286,27 @@ class DirectWorld:
         self.cid = cid
         return cid
 
+    def steps_per_second(self, seconds: float = 1.0) -> float:
+        """Raw ``stepSimulation`` rate (steps / s) of the world in its current state.
+
+        The state is saved before and restored after, so a following trial is
+        unaffected (it resets everything anyway).
+        """
+        self.require_open()
+        state = p.saveState(physicsClientId=self.cid)
+        n, t0 = 0, time.perf_counter()
+        try:
+            while True:
+                for _ in range(50):
+                    p.stepSimulation(physicsClientId=self.cid)
+                n += 50
+                elapsed = time.perf_counter() - t0
+                if elapsed >= seconds:
+                    return n / elapsed
+        finally:
+            p.restoreState(stateId=state, physicsClientId=self.cid)
+            p.removeState(state, physicsClientId=self.cid)
+
     def require_open(self) -> None:
         if self.cid < 0:
             raise SimulationError("the simulator is closed")
@@ -708,27 +729,6 @@ class HandWorld(DirectWorld):
         obj_z = p.getBasePositionAndOrientation(self.obj, physicsClientId=cid)[0][2]
         sag = (obj_z - obj_close[2]) - (hands[0].pose()[0][2] - hand_start[2])
         return sag < -(self._v.lift_height - self._v.pass_lift)
-
-    def steps_per_second(self, seconds: float = 1.0) -> float:
-        """Raw ``stepSimulation`` rate (steps / s) of the world in its current state.
-
-        The state is saved before and restored after, so a following trial is
-        unaffected (it resets everything anyway).
-        """
-        self.require_open()
-        state = p.saveState(physicsClientId=self.cid)
-        n, t0 = 0, time.perf_counter()
-        try:
-            while True:
-                for _ in range(50):
-                    p.stepSimulation(physicsClientId=self.cid)
-                n += 50
-                elapsed = time.perf_counter() - t0
-                if elapsed >= seconds:
-                    return n / elapsed
-        finally:
-            p.restoreState(stateId=state, physicsClientId=self.cid)
-            p.removeState(state, physicsClientId=self.cid)
 
     # -- lifecycle -----------------------------------------------------------
 

@@ -9,10 +9,8 @@ from __future__ import annotations
 import logging
 import pathlib
 import statistics
-import time
 from typing import Optional
 
-import pybullet as p
 import pybullet_data
 
 from aa_core.assets.loading import load_asset
@@ -23,18 +21,6 @@ from aa_core.skills.dex_grasp.validation import DexGraspWorld
 _LOG = logging.getLogger(__name__)
 CANDIDATES = 24      # proposals tried for one that lifts
 OBJECT = "jenga/jenga.urdf"
-CHECK_EVERY = 50     # steps between clock reads
-
-
-def _rate(cid: int, seconds: float) -> float:
-    steps, t0 = 0, time.perf_counter()
-    while True:
-        for _ in range(CHECK_EVERY):
-            p.stepSimulation(physicsClientId=cid)
-        steps += CHECK_EVERY
-        elapsed = time.perf_counter() - t0
-        if elapsed >= seconds:
-            return steps / elapsed
 
 
 def held_step_rate(skill, view, seconds: float) -> Optional[float]:
@@ -51,6 +37,6 @@ def held_step_rate(skill, view, seconds: float) -> Optional[float]:
                 continue
             grasp = refine_contacts(hand_grasp_of(c, view.hand), world.kin, world.sdf)
             if world.sim.validate(grasp, world.sdf).passed:
-                return statistics.median(_rate(world.sim.cid, seconds / 3) for _ in range(3))
+                return statistics.median(world.sim.steps_per_second(seconds / 3) for _ in range(3))
     _LOG.warning("no %s grasp of %s lifted in %d tries: no step rate", OBJECT, view.name, len(candidates))
     return None
