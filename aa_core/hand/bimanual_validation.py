@@ -256,8 +256,12 @@ class BimanualHandWorld(DirectWorld):
         steps, drop = 0, 0.0
         obj_z0 = hand_z0 = 0.0
 
-        def run(n: int, drive=None, measure: bool = False) -> None:
-            """``n`` steps, ``drive(k)`` before step ``k``; ``measure`` tracks the drop after each."""
+        def run(n: int, drive=None, measure: bool = False) -> bool:
+            """``n`` steps, ``drive(k)`` before step ``k``; ``measure`` tracks the drop after each.
+
+            False as soon as the drop exceeds ``max_drop``: that decides the
+            verdict, so the rest of the lift is not simulated.
+            """
             nonlocal steps, drop
             for k in range(n):
                 if drive is not None:
@@ -267,6 +271,9 @@ class BimanualHandWorld(DirectWorld):
                 if measure:
                     z = p.getBasePositionAndOrientation(self.obj, physicsClientId=cid)[0][2]
                     drop = max(drop, (np.mean([h._hand_z() for h in self.hands]) - hand_z0) - (z - obj_z0))
+                    if drop > v.max_drop:
+                        return False
+            return True
 
         def fail(reason, hand="", **kw):
             return BimanualVerdict(False, reason, hand=hand, steps=steps, **start, **kw)
@@ -307,9 +314,6 @@ class BimanualHandWorld(DirectWorld):
         obj_z0 = p.getBasePositionAndOrientation(self.obj, physicsClientId=cid)[0][2]
         hand_z0 = float(np.mean([h._hand_z() for h in self.hands]))
         in_hand0 = self._obj_in_hand()
-        run(v.settle_steps, measure=True)
-        p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
-        run(v.hold_steps, measure=True)
         rise = v.lift_height * min_jerk(np.arange(1, v.lift_steps + 1) / v.lift_steps)
 
         def lift(k):
@@ -318,7 +322,10 @@ class BimanualHandWorld(DirectWorld):
                 w[2, 3] += rise[k]
                 h._move(w)
 
-        run(v.lift_steps, lift, measure=True)
+        if run(v.settle_steps, measure=True):
+            p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
+            if run(v.hold_steps, measure=True):
+                run(v.lift_steps, lift, measure=True)
         touching = [h._touching() for h in self.hands]
         slip = float(np.linalg.norm(self._obj_in_hand() - in_hand0))
         held = dict(drop=float(drop), slip=slip, contacts_held=tuple(len(t) for t in touching),

@@ -13,10 +13,16 @@ left about the wrist origin (``R <- exp([w]x) R``, so the derivative is taken
 at ``w = 0``) and the joints ``q``. The joint columns come from pinocchio's
 joint Jacobians; no finite differences.
 
+:attr:`HandKinematics.tree` is the same model as plain arrays (pinocchio's
+joint placements and axes, each sphere's joint and offset) for the compiled
+objective of :mod:`aa_core.hand.kernels`; the tests hold that to pinocchio.
+
 A :class:`HandKinematics` holds one pinocchio ``Data``: it is not thread-safe;
 use one instance per thread.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -38,6 +44,39 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class HandTree:
+    """The hand's kinematic tree as arrays, joints in pinocchio's order (0 the fixed root, parents first).
+
+    Attributes
+    ----------
+    parents : (J,) int
+    placements : (J, 4, 4) float
+        Each joint's frame in its parent's at zero motion.
+    axes : (J, 3) float
+        Unit axis in the joint's own frame.
+    revolute : (J,) bool
+        False: prismatic.
+    joint_q : (J,) int
+        Each joint's index in the caller's joint vector (hand.joints order).
+    sphere_joint : (n,) int
+        The joint each sphere moves with.
+    sphere_local : (n, 3) float
+        Each centre in its joint's frame.
+    ee_inv : (4, 4) float
+        The root in the ``ee_link`` frame: the root pose is ``wrist @ ee_inv``.
+    """
+
+    parents: np.ndarray
+    placements: np.ndarray
+    axes: np.ndarray
+    revolute: np.ndarray
+    joint_q: np.ndarray
+    sphere_joint: np.ndarray
+    sphere_local: np.ndarray
+    ee_inv: np.ndarray
+
+
 class HandKinematics:
     """Link and sphere kinematics of ``hand`` (see the module docstring).
 
@@ -52,6 +91,7 @@ class HandKinematics:
         (n,) in the order of the hand's spheres.
     lower, upper : numpy.ndarray
         (m,) joint limits in joint order.
+    tree : HandTree
 
     Raises
     ------
@@ -116,6 +156,26 @@ class HandKinematics:
         self.sphere_names = tuple(s.name for s in hand.spheres)
         self.sphere_labels = tuple(s.label for s in hand.spheres)
         self.sphere_radii = np.array([s.radius for s in hand.spheres])
+        self._build_tree(jids)
+
+    def _build_tree(self, jids) -> None:
+        model = self.model
+        n = model.njoints
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.neutral(model))
+        axes, revolute = np.zeros((n, 3)), np.zeros(n, dtype=np.bool_)
+        for k in range(1, n):
+            # the joint's motion subspace in its own frame: [v; omega] = [0; axis] or [axis; 0]
+            s = np.asarray(pin.getJointJacobian(model, data, k, pin.ReferenceFrame.LOCAL))[:, model.joints[k].idx_v]
+            revolute[k] = np.linalg.norm(s[3:]) > 0.5
+            axes[k] = s[3:] if revolute[k] else s[:3]
+        tree_q = np.zeros(n, dtype=np.int64)
+        tree_q[jids] = np.arange(len(jids))
+        self.tree = HandTree(parents=np.array(model.parents, dtype=np.int64),
+                             placements=np.array([m.homogeneous for m in model.jointPlacements]),
+                             axes=axes, revolute=revolute, joint_q=tree_q,
+                             sphere_joint=self._sphere_joint.astype(np.int64),
+                             sphere_local=np.ascontiguousarray(self._sphere_local), ee_inv=self._ee_inv.copy())
 
     @property
     def n_joints(self) -> int:

@@ -35,12 +35,16 @@ each term multiplied by its weight in the stage (:data:`STAGE_WEIGHTS`):
 - ``cat``: a caller's category term (see :data:`CategoryTerm`), zero by default.
 
 Gradients are analytic: the field's gradient (:meth:`ObjectSdf.evaluate`)
-times the sphere Jacobians (:meth:`HandKinematics.sphere_jacobian`). Pad
-normals are differences of two points on the same link (the sphere centre and
-a point one :data:`NORMAL_LEVER` along the pad normal), so their derivatives
-are differences of sphere Jacobians too. The rotation-vector columns are
-mapped through the left Jacobian of SO(3) at ``w``. Only a category term that
-returns no gradient is differenced (forward, ``finite_difference_step``).
+chained through the hand's kinematic tree (the sphere Jacobians of
+:meth:`HandKinematics.sphere_jacobian`, applied as a vector-Jacobian product).
+Pad normals are differences of two points on the same link (the sphere centre
+and a point one :data:`NORMAL_LEVER` along the pad normal), so their
+derivatives are differences of point derivatives too. The rotation-vector
+columns are mapped through the left Jacobian of SO(3) at ``w``. Only a
+category term that returns no gradient is differenced (forward,
+``finite_difference_step``). The objective and its gradient are one compiled
+loop (:func:`aa_core.hand.kernels.objective`): as numpy array operations they
+cost about 1 ms a call, mostly dispatch, and an optimization makes ~450 calls.
 
 Distances are in metres and the weights are per square metre, sized so that
 a centimetre of error costs about one unit: L-BFGS-B's ``ftol`` is relative to
@@ -51,6 +55,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -59,17 +64,17 @@ from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.spatial.transform import Rotation
 
 from aa_core.embodiment import build_block
 from aa_core.errors import ConfigError
 from aa_core.hand.description import CollisionSphere
+from aa_core.hand.kernels import TERM_ORDER, exp_so3, objective
 from aa_core.hand.kinematics import HandKinematics
 from aa_core.hand.sdf import ObjectSdf
 
 _LOG = logging.getLogger(__name__)
 
-TERMS = ("clear", "target", "contact", "normal", "opp", "coll", "self", "prior", "cat")
+TERMS = TERM_ORDER
 STAGES = ("pregrasp", "grasp", "squeeze")
 # Starting values (the skill block names the stages, not their weights): contact, target and
 # collision weights grow stage by stage, the pull towards the relaxed hand fades.
@@ -234,15 +239,9 @@ def relaxed_joints(kin: HandKinematics) -> np.ndarray:
     return np.where(flex, base + RELAXED_CURL * (kin.upper - base), base)
 
 
-@contextlib.contextmanager
-def _one_blas_thread():
-    """Run the block with one OpenBLAS thread in this thread (restored after).
-
-    L-BFGS-B calls LAPACK on 2m x 2m matrices every iteration; OpenBLAS hands
-    those to its thread pool, and on two cores the hand-off costs about 2.5 ms
-    a call, three times the objective itself. ``openblas_set_num_threads_local``
-    changes only the calling thread. Without /proc or such a library: no-op.
-    """
+@functools.lru_cache(maxsize=1)
+def _blas_thread_setters() -> tuple:
+    """``openblas_set_num_threads_local`` of every OpenBLAS this process has loaded (read once: ~3 ms)."""
     setters = []
     try:
         with open("/proc/self/maps") as maps:
@@ -256,6 +255,19 @@ def _one_blas_thread():
             continue
         fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_int]
         setters.append(fn)
+    return tuple(setters)
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """Run the block with one OpenBLAS thread in this thread (restored after).
+
+    L-BFGS-B calls LAPACK on 2m x 2m matrices every iteration; OpenBLAS hands
+    those to its thread pool, and on two cores the hand-off costs about 2.5 ms
+    a call, three times the objective itself. ``openblas_set_num_threads_local``
+    changes only the calling thread. Without /proc or such a library: no-op.
+    """
+    setters = _blas_thread_setters()
     previous = [fn(1) for fn in setters]
     try:
         yield
@@ -285,21 +297,6 @@ def closing_direction(kin: HandKinematics, wrist: np.ndarray, q: np.ndarray,
         if largest > 1e-9:
             out[idx] = push[idx] / largest
     return out
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    """(3, 3) SO(3) left Jacobian: ``exp(w + dw) = exp(J dw) exp(w)`` to first order."""
-    theta = float(np.linalg.norm(w))
-    k = _skew(w)
-    if theta < 1e-6:
-        return np.eye(3) + 0.5 * k + k @ k / 6.0
-    return (np.eye(3) + (1.0 - math.cos(theta)) / theta ** 2 * k
-            + (theta - math.sin(theta)) / theta ** 3 * k @ k)
 
 
 def _finger_of_spheres(kin: HandKinematics) -> Tuple[Optional[str], ...]:
@@ -373,7 +370,7 @@ class HandOptimizer:
         x = np.asarray(x, dtype=float)
         w0 = np.asarray(proposal.wrist, dtype=float)
         out = np.eye(4)
-        out[:3, :3] = Rotation.from_rotvec(x[3:6]).as_matrix() @ w0[:3, :3]
+        out[:3, :3] = exp_so3(x[3:6]) @ w0[:3, :3]
         out[:3, 3] = w0[:3, 3] + x[:3]
         return out
 
@@ -404,83 +401,27 @@ class HandOptimizer:
                               category, self._targets(proposal))
 
     def _evaluate(self, sdf, proposal, x, weights, offset, q_prior, category, targets):
-        n, p = self._n, self.params
+        n, p, tree = self._n, self.params, self._kin.tree
         idx, points, normals, inactive = targets
-        wrist = self.wrist_of(proposal, x)
-        centers_all, jac_all = self._kin.sphere_jacobian(wrist, x[6:])
-        c, jac = centers_all[:n], jac_all[:n]
-        r = self._radii
-        d, g = sdf.evaluate(c)
-        # dJ/dc per sphere (and per pad-normal point), chained through the Jacobians at the end
-        w_c = np.zeros((n, 3))
-        w_lever = np.zeros((n, 3))
-        terms = {}
-
-        pen = np.maximum(0.0, r - d)
-        terms["coll"] = float(pen @ pen)
-        w_c -= weights["coll"] * 2.0 * pen[:, None] * g
-
-        short = np.where(inactive, np.maximum(0.0, r + self._clearance - d), 0.0)
-        terms["clear"] = float(short @ short)
-        w_c -= weights["clear"] * 2.0 * short[:, None] * g
-
-        err = c[idx] - (points + (r[idx] + p.contact_gap + offset)[:, None] * normals)
-        terms["target"] = float(np.sum(err * err))
-        np.add.at(w_c, idx, weights["target"] * 2.0 * err)
-
-        gap = d[idx] - r[idx] - p.contact_gap
-        terms["contact"] = float(gap @ gap)
-        np.add.at(w_c, idx, weights["contact"] * 2.0 * gap[:, None] * g[idx])
-
-        lever = (centers_all[n:][idx] - c[idx]) / NORMAL_LEVER
-        terms["normal"] = float(np.sum(1.0 + np.einsum("ij,ij->i", lever, normals)))
-        # m = (lever point - centre) / L: dJ/d(lever point) = n / L, dJ/d(centre) = -n / L
-        np.add.at(w_lever, idx, weights["normal"] * normals / NORMAL_LEVER)
-        np.add.at(w_c, idx, -weights["normal"] * normals / NORMAL_LEVER)
-
-        thumb = self._thumb[idx]
-        if thumb.any() and (~thumb).any():
-            coef = np.where(thumb, 1.0 / thumb.sum(), 1.0 / (~thumb).sum())
-        elif len(idx) >= 2:
-            coef = np.full(len(idx), 1.0 / len(idx))
-        else:
-            coef = np.zeros(len(idx))
-        net = coef @ lever
-        terms["opp"] = float(net @ net)
-        push = weights["opp"] * 2.0 * coef[:, None] * net[None, :] / NORMAL_LEVER
-        np.add.at(w_lever, idx, push)
-        np.add.at(w_c, idx, -push)
-
-        a, b = self._pairs
-        sep = c[a] - c[b]
-        dist = np.linalg.norm(sep, axis=1)
-        over = np.maximum(0.0, r[a] + r[b] + p.self_collision_margin - dist)
-        terms["self"] = float(over @ over)
-        u = sep / np.maximum(dist, 1e-12)[:, None]
-        np.add.at(w_c, a, -weights["self"] * 2.0 * over[:, None] * u)
-        np.add.at(w_c, b, weights["self"] * 2.0 * over[:, None] * u)
-
-        dq = x[6:] - q_prior
-        terms["prior"] = float(dq @ dq)
-
-        cat_grad_x = None
-        terms["cat"] = 0.0
+        w_extra = np.zeros((n, 3))
+        cat_value, cat_grad_x = 0.0, None
         if category is not None:
-            value, grad_c = category(c)
-            terms["cat"] = float(value)
+            value, grad_c = category(self.kin.sphere_centers(self.wrist_of(proposal, x), x[6:]))
+            cat_value = float(value)
             if grad_c is not None:
-                w_c += weights["cat"] * np.asarray(grad_c, dtype=float)
+                w_extra = weights["cat"] * np.asarray(grad_c, dtype=float)
             else:
-                cat_grad_x = self._category_fd(sdf, proposal, x, category, float(value))
-
-        # gradient in the kinematics' coordinates (the rotation as a left update at the current wrist)
-        grad = np.einsum("ni,nij->j", w_c, jac) + np.einsum("ni,nij->j", w_lever, jac_all[n:])
-        grad[6:] += weights["prior"] * 2.0 * dq
-        grad[3:6] = _left_jacobian(x[3:6]).T @ grad[3:6]
+                cat_grad_x = self._category_fd(sdf, proposal, x, category, cat_value)
+        flat, origin, shape = sdf._grid
+        total, grad, values = objective(
+            x, np.asarray(proposal.wrist, dtype=float), tree.ee_inv, tree.parents, tree.placements, tree.axes,
+            tree.revolute, tree.joint_q, tree.sphere_joint, tree.sphere_local, self._radii, self._clearance,
+            inactive, self._thumb, self._pairs[0], self._pairs[1], idx, points, normals,
+            np.array([weights[t] for t in TERMS]), offset, p.contact_gap, p.self_collision_margin, NORMAL_LEVER,
+            q_prior, flat, origin, float(sdf.resolution), shape, w_extra, cat_value)
         if cat_grad_x is not None:
-            grad += weights["cat"] * cat_grad_x
-        total = float(sum(weights[t] * terms[t] for t in TERMS))
-        return total, grad, terms
+            grad = grad + weights["cat"] * cat_grad_x
+        return total, grad, dict(zip(TERMS, values.tolist()))
 
     def _category_fd(self, sdf, proposal, x, category, value) -> np.ndarray:
         """Forward differences of a category term that gives no gradient, in ``x`` coordinates."""

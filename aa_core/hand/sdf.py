@@ -28,6 +28,7 @@ growing with the distance from the box, an upper bound of the true distance
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Sequence, Tuple
@@ -36,6 +37,7 @@ import numpy as np
 
 from aa_core.embodiment import build_block
 from aa_core.errors import AssetError, ConfigError
+from aa_core.hand.kernels import sdf_evaluate
 from aa_core.schema import Asset, MeshData
 
 # grid nodes at most this many (a 5 mm grid of a 1 m object stays below it)
@@ -91,6 +93,12 @@ class ObjectSdf:
         """(2, 3) float: the box the nodes span."""
         return np.stack([self.origin, self.origin + self.resolution * (np.array(self.shape) - 1)])
 
+    @functools.cached_property
+    def _grid(self):
+        """(flat values, origin, shape) as the compiled lookup takes them."""
+        return (np.ascontiguousarray(self.values, dtype=float).reshape(-1),
+                np.asarray(self.origin, dtype=float), np.array(self.shape, dtype=np.int64))
+
     def distance(self, points) -> np.ndarray:
         """(n,) signed distances at ``points`` (n, 3)."""
         return self.evaluate(points)[0]
@@ -108,46 +116,15 @@ class ObjectSdf:
         gradient : (n, 3) float
             The exact gradient of the trilinear interpolant inside the grid box
             (one-sided on cell faces, where the interpolant has a kink) and of
-            its continuation outside it.
+            its continuation outside it: the distance to the box is added and
+            replaces the gradient along the clamped axes
+            (:func:`aa_core.hand.kernels.sdf_evaluate`).
         """
         p = np.asarray(points, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ConfigError(f"points must be (n, 3), got shape {p.shape}")
-        lo, hi = self.bounds
-        c = np.clip(p, lo, hi)
-        n_cells = np.array(self.shape) - 1
-        u = (c - self.origin) / self.resolution
-        # the last cell also serves points on the box's upper faces
-        i = np.minimum(np.floor(u).astype(int), n_cells - 1)
-        f = u - i
-        v = self.values
-        i0, j0, k0 = i.T
-        i1, j1, k1 = i0 + 1, j0 + 1, k0 + 1
-        fx, fy, fz = f.T
-        gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
-        c000, c100, c010, c110 = v[i0, j0, k0], v[i1, j0, k0], v[i0, j1, k0], v[i1, j1, k0]
-        c001, c101, c011, c111 = v[i0, j0, k1], v[i1, j0, k1], v[i0, j1, k1], v[i1, j1, k1]
-        # collapse x, then y: the partial derivatives reuse the same edge values
-        e00, e10 = c000 * gx + c100 * fx, c010 * gx + c110 * fx
-        e01, e11 = c001 * gx + c101 * fx, c011 * gx + c111 * fx
-        s0, s1 = e00 * gy + e10 * fy, e01 * gy + e11 * fy
-        d = s0 * gz + s1 * fz
-        ddx = ((c100 - c000) * gy * gz + (c110 - c010) * fy * gz
-               + (c101 - c001) * gy * fz + (c111 - c011) * fy * fz)
-        ddy = (e10 - e00) * gz + (e11 - e01) * fz
-        ddz = s1 - s0
-        grad = np.stack([ddx, ddy, ddz], axis=1) / self.resolution
-
-        off = p - c
-        gap = np.linalg.norm(off, axis=1)
-        out = gap > 0
-        if np.any(out):
-            d = d + gap
-            # along a clamped axis the interpolant does not change; the gap does
-            clamped = off != 0
-            grad = np.where(clamped, 0.0, grad)
-            grad[out] += off[out] / gap[out, None]
-        return d, grad
+        flat, origin, shape = self._grid
+        return sdf_evaluate(np.ascontiguousarray(p), flat, origin, float(self.resolution), shape)
 
 
 def _convex_planes(part: MeshData) -> Tuple[np.ndarray, np.ndarray]:

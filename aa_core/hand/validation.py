@@ -267,7 +267,8 @@ class HandValidationWorld(DirectWorld):
 
     def _com_pose(self, wrist: np.ndarray) -> Tuple[List[float], List[float]]:
         m = np.asarray(wrist, dtype=float) @ self._com_in_ee
-        return m[:3, 3].tolist(), Rotation.from_matrix(m[:3, :3]).as_quat().tolist()
+        # called every step of every move: scipy's Rotation costs a fifth of the stepping itself
+        return m[:3, 3].tolist(), matrix_to_quat(m[:3, :3]).tolist()
 
     def _place(self, wrist: np.ndarray, q: np.ndarray) -> None:
         pos, quat = self._com_pose(wrist)
@@ -415,23 +416,32 @@ class HandValidationWorld(DirectWorld):
         drop = 0.0
 
         def step_and_measure():
+            """One step; False once the object has fallen ``max_drop`` behind the hand (the lift has failed)."""
             nonlocal drop, steps
             p.stepSimulation(physicsClientId=cid)
             steps += 1
             z = p.getBasePositionAndOrientation(self.obj, physicsClientId=cid)[0][2]
             drop = max(drop, (self._hand_z() - hand_z0) - (z - obj_z0))
+            return drop <= v.max_drop
 
-        for _ in range(v.settle_steps):
-            step_and_measure()
-        p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
-        for _ in range(v.hold_steps):
-            step_and_measure()
-        rise = v.lift_height * min_jerk(np.arange(1, v.lift_steps + 1) / v.lift_steps)
-        for dz in rise:
-            w = np.array(grasp.wrist, dtype=float)
-            w[2, 3] += dz
-            self._move(w)
-            step_and_measure()
+        def lift():
+            for _ in range(v.settle_steps):
+                if not step_and_measure():
+                    return
+            p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
+            for _ in range(v.hold_steps):
+                if not step_and_measure():
+                    return
+            rise = v.lift_height * min_jerk(np.arange(1, v.lift_steps + 1) / v.lift_steps)
+            for dz in rise:
+                w = np.array(grasp.wrist, dtype=float)
+                w[2, 3] += dz
+                self._move(w)
+                if not step_and_measure():
+                    return
+
+        # a drop beyond max_drop decides the verdict: the rest of the lift is not simulated
+        lift()
         touching = self._touching()
         slip = float(np.linalg.norm(self._obj_in_hand() - in_hand0))
         passed = bool(touching) and drop <= v.max_drop
@@ -446,7 +456,9 @@ class HandValidationWorld(DirectWorld):
         restored), with gravity ``gravity_scale`` g along it for
         ``gravity_steps``; it holds when the object still touches the hand and
         moved at most ``slip_tol`` in the hand frame. Directions are uniform on
-        the sphere, drawn from ``seed``.
+        the sphere, drawn from ``seed``. The grasp passes only if every
+        direction holds, so the tests stop at the first that does not (as the
+        parallel-jaw world's do): the result lists the directions tried.
         """
         self.require_open()
         if self.obj < 0:
@@ -467,11 +479,14 @@ class HandValidationWorld(DirectWorld):
                 slip = float(np.linalg.norm(self._obj_in_hand() - start))
                 slips.append(slip)
                 held.append(bool(self._touching()) and slip <= params.slip_tol)
+                if not held[-1]:
+                    break
         finally:
             p.restoreState(stateId=state, physicsClientId=self.cid)
             p.removeState(state, physicsClientId=self.cid)
             p.setGravity(0.0, 0.0, GRAVITY, physicsClientId=self.cid)
-        return RobustnessResult(tuple(tuple(float(x) for x in d) for d in dirs), tuple(slips), tuple(held))
+        return RobustnessResult(tuple(tuple(float(x) for x in d) for d in dirs[:len(held)]), tuple(slips),
+                                tuple(held))
 
     # -- state -----------------------------------------------------------------
 

@@ -209,6 +209,23 @@ def test_sphere_jacobian_matches_central_differences(kin):
             assert moving <= set(kin.hand.fingers.get(finger, ())), name
 
 
+def test_the_compiled_tree_is_pinocchios_kinematics(kin):
+    # the optimizer's compiled objective walks kin.tree; its points must be pinocchio's sphere centres
+    from aa_core.hand.kernels import tree_points
+
+    rng = np.random.default_rng(8)
+    t = kin.tree
+    for _ in range(4):
+        q = rng.uniform(kin.lower, kin.upper)
+        wrist0 = _random_wrist(rng)
+        x = np.concatenate([rng.normal(0.0, 0.02, 3), rng.normal(0.0, 0.3, 3), q])
+        wrist, points, _, _ = tree_points(x, wrist0, t.ee_inv, t.parents, t.placements, t.axes, t.revolute,
+                                          t.joint_q, t.sphere_joint, t.sphere_local)
+        expected = transform(Rotation.from_rotvec(x[3:6]).as_matrix() @ wrist0[:3, :3], wrist0[:3, 3] + x[:3])
+        assert np.allclose(wrist, expected, atol=1e-12)
+        assert np.abs(points - kin.sphere_centers(expected, q)).max() < 1e-12
+
+
 def _link_geometry(kin, kind):
     """Link name -> list of trimesh pieces (its URDF collision or visual shapes) in the link frame."""
     robot = ET.parse(kin.urdf_path).getroot()

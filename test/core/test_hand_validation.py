@@ -157,8 +157,12 @@ def test_fingers_that_touch_without_constraining_drop_it(setup, world, touching)
     hand = dataclasses.replace(hand, contacts=tuple(c for c in grasp.contacts if c.sphere in kept))
     verdict = world.validate(hand, sdf)
     assert verdict.failure_reason == "dropped" and verdict.drop > 0.02, verdict
-    # it did touch after the squeeze (else the reason would be no contact), then lost the cube
-    assert verdict.contacts_held == 0 and verdict.steps > 300
+    # it did touch after the squeeze (else the reason would be no contact), then lost the cube, and the
+    # lift stopped there: a drop past max_drop decides the verdict
+    v = world.params
+    squeezed = v.pregrasp_steps + v.grasp_steps + v.squeeze_steps
+    whole = squeezed + v.settle_steps + v.hold_steps + v.lift_steps
+    assert verdict.contacts_held == 0 and squeezed < verdict.steps < whole
 
 
 def test_joint_limit_violations_are_refused(setup, world):
@@ -195,3 +199,5 @@ def test_the_gravity_re_tests_catch_a_grasp_that_only_just_lifts(setup):
     finally:
         w.close()
     assert not robust.passed and max(robust.slips) > 0.02, robust
+    # the directions stop at the first that fails: it decides the verdict
+    assert not robust.held[-1] and all(robust.held[:-1]) and len(robust.directions) == len(robust.held)

@@ -67,7 +67,7 @@ def validate_dex(world: DexGraspWorld, candidates: Sequence[Candidate], validato
     ``gravity_tests_passed`` / ``gravity_tests_tried`` and
     ``max_gravity_slip`` (m, NaN when the lift failed);
     ``perturbations_tried`` / ``perturbations_passed`` count the gravity
-    directions.
+    directions (tried up to the first that fails).
     """
     if world.sdf is None:
         raise ConfigError("validate_dex: set the world's object first")
@@ -87,7 +87,7 @@ def validate_dex(world: DexGraspWorld, candidates: Sequence[Candidate], validato
         passed, reason = verdict.passed, verdict.failure_reason
         if verdict.passed:
             result = world.sim.robustness(rob, trial_seed(c.candidate_id))
-            steps += rob.gravity_directions * rob.gravity_steps
+            steps += len(result.held) * rob.gravity_steps
             tried, held = len(result.held), sum(result.held)
             worst = max(result.slips) if result.slips else 0.0
             passed = result.passed
