@@ -8,6 +8,7 @@ frame (``world -> asset/<name>``) on /tf_static.
 from __future__ import annotations
 
 import logging
+import math
 import pathlib
 import re
 import threading
@@ -30,7 +31,7 @@ from aa_core.schema import STAGE_IK_FEASIBLE
 from aa_core.grounding.symmetry import SymmetryAxis
 from aa_interfaces.action import Annotate
 from aa_interfaces.msg import AssetAnnotation, CandidateBank, FunnelCounts, StageTiming
-from aa_interfaces.srv import AnnotateAsset, GroundAsset, OptimizeCandidates
+from aa_interfaces.srv import AnnotateAsset, GroundAsset
 from aa_ros import qos
 from aa_ros.bag import BagWriter
 from aa_ros.base import AANode
@@ -41,7 +42,7 @@ from aa_ros.spin import Work, finish_goal, run_node
 from aa_ros.tf import WORLD_FRAME, StaticFrames, transform
 
 from .markers import bank_markers
-from .validator_pool import Cancelled, ValidatorPool
+from .worker_pool import OPTIMIZERS, VALIDATORS, Cancelled, WorkerPool
 
 OPTIMIZE_CHUNK = 1000      # candidates per optimizer request, bounds message size
 
@@ -72,14 +73,16 @@ class CandidateNode(AANode):
         self._admitted = 0                   # requests running or waiting for a slot
         self._admit_lock = threading.Lock()
         self.work = Work()                   # run_node stops it gracefully on SIGTERM
-        # every admitted request may hold a thread; the pool's and the stages' answers need more
+        # every admitted request may hold a thread; the pools' and the stages' answers need more
         self.executor_threads = self.cfg.max_concurrent + self.cfg.max_queued + 4
         self._core_log = logging.getLogger("aa_candidate_node")
         self._ground = self.create_client(GroundAsset, qos.GROUND_SERVICE, callback_group=self._group)
-        self._optimize = self.create_client(OptimizeCandidates, qos.OPTIMIZE_SERVICE,
-                                            callback_group=self._group)
-        self._pool = ValidatorPool(self, self._group, discovery_timeout=self.cfg.service_timeout,
-                                   call_timeout=self.cfg.service_timeout)
+        # The timeout is per batch, and the longest batches (a dexterous skill's optimize_batch,
+        # under a minute on one core) stay far inside service_timeout's 600 s. Stragglers are
+        # judged against batches of their own skill, so a slow hand is no straggler next to a gripper.
+        self._validators, self._optimizers = (
+            WorkerPool(self, self._group, kind, discovery_timeout=self.cfg.service_timeout,
+                       call_timeout=self.cfg.service_timeout) for kind in (VALIDATORS, OPTIMIZERS))
         self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, qos.MARKER_TOPIC, qos.MARKER_QOS)
         self._annotation_pub = self.create_publisher(AssetAnnotation, qos.ANNOTATION_TOPIC,
@@ -101,12 +104,13 @@ class CandidateNode(AANode):
             default_embodiment=p("default_embodiment", "franka_panda", "embodiment when a request gives none"),
             candidate_budget=p("candidate_budget", 4000, "candidates per (asset, skill) when a request says 0"),
             max_candidate_budget=p("max_candidate_budget", 100000, "larger budgets are refused"),
-            validator_batch=p("validator_batch", 64, "candidates per validation request"),
+            validator_batch=p("validator_batch", 64, "most candidates per validation request"),
             max_concurrent=p("max_concurrent_requests", 2,
-                             "annotations run at once; they share the validator pool"),
+                             "annotations run at once; they share the optimizer and validator pools"),
             max_queued=p("max_queued_requests", 4,
                          "requests waiting for a slot; beyond that a request is answered busy"),
-            service_timeout=p("service_timeout", 600.0, "s to wait for a stage or a validator"),
+            service_timeout=p("service_timeout", 600.0,
+                              "s to wait for a stage, or for one batch of an optimizer or validator"),
             output_dir=pathlib.Path(p("output_dir", "annotations", "bags are written under this folder")),
         )
         if min(cfg.candidate_budget, cfg.validator_batch, cfg.service_timeout, cfg.max_concurrent) <= 0:
@@ -327,13 +331,18 @@ class CandidateNode(AANode):
         candidates = skill.generate(asset, emb, budget, seed, labels, self._core_log)
         t = lap("generate", t)
         counts.generated = len(candidates)
+
+        def span_of(a, b):
+            return lo + a * (hi - lo), lo + b * (hi - lo)
+
         stage("optimize", 0.1)
-        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, skill, cancelled)
+        feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, skill, counts, feedback,
+                                                  span_of(0.1, 0.2), cancelled)
         t = lap("optimize", t)
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
         stage("validate", 0.2)
         validated = self._validate_all(grounded.asset, emb, feasible, skill, counts, feedback,
-                                       (lo + 0.2 * (hi - lo), lo + 0.7 * (hi - lo)), cancelled)
+                                       span_of(0.2, 0.7), cancelled)
         t = lap("validate", t)
         everything = validated + infeasible
         counts.physics_validated = sum(c.validation.passed for c in validated)
@@ -342,10 +351,10 @@ class CandidateNode(AANode):
         extra = skill.augment(asset, validated, emb, seed, symmetry)
         if extra:
             stage("augment", 0.7)
-            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, skill, cancelled)
+            extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, skill, counts,
+                                                                  feedback, span_of(0.7, 0.75), cancelled)
             augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
-                                           feedback, (lo + 0.75 * (hi - lo), lo + 0.95 * (hi - lo)),
-                                           cancelled) + extra_infeasible
+                                           feedback, span_of(0.75, 0.95), cancelled) + extra_infeasible
             everything += augmented
             t = lap("augment", t)
 
@@ -357,28 +366,32 @@ class CandidateNode(AANode):
         rejected = [c for c in everything if not c.validation.passed]
         return banks, rejected, tuple(timing)
 
-    def _optimize_all(self, asset_msg, emb, candidates, skill, cancelled):
-        """(feasible, infeasible) core candidates after the optimizer node."""
-        optimized = []
-        chunk = min(OPTIMIZE_CHUNK, skill.optimize_batch)
-        for i in range(0, len(candidates), chunk):
-            req = OptimizeCandidates.Request(asset=asset_msg, embodiment=emb.name,
-                                             candidates=candidates_msg(candidates[i:i + chunk]))
-            optimized.extend(self._call(self._optimize, req, "optimize", cancelled).candidates)
-        out = candidates_from_msg(optimized)
+    def _optimize_all(self, asset_msg, emb, candidates, skill, counts, feedback, span, cancelled):
+        """(feasible, infeasible) core candidates after the optimizer pool."""
+        out = self._pooled(self._optimizers, "optimize", asset_msg, emb, candidates,
+                           min(OPTIMIZE_CHUNK, skill.optimize_batch), skill, counts, feedback, span, cancelled)
         return ([c for c in out if c.stage >= STAGE_IK_FEASIBLE],
                 [c for c in out if c.stage < STAGE_IK_FEASIBLE])
 
     def _validate_all(self, asset_msg, emb, feasible, skill, counts, feedback, span, cancelled):
+        return self._pooled(self._validators, "validate", asset_msg, emb, feasible, self.cfg.validator_batch,
+                            skill, counts, feedback, span, cancelled)
+
+    def _pooled(self, pool, stage, asset_msg, emb, candidates, limit, skill, counts, feedback, span, cancelled):
+        """``candidates`` through ``pool`` (in order), ``stage`` feedback moving through ``span`` as batches return.
+
+        Batches hold at most ``limit`` candidates, and fewer when that leaves a worker without one: a
+        small request keeps every core busy too.
+        """
         lo, hi = span
+        batch = max(1, min(limit, math.ceil(len(candidates) / max(1, len(pool.workers())))))
 
         def progress(n_done, n_total):
-            feedback(stage="validate", skill=skill.name, counts=counts,
+            feedback(stage=stage, skill=skill.name, counts=counts,
                      fraction=lo + (hi - lo) * n_done / max(n_total, 1))
 
-        out = self._pool.validate(asset_msg, emb.name, candidates_msg(feasible),
-                                  self.cfg.validator_batch, progress, cancelled)
-        return candidates_from_msg(out)
+        return candidates_from_msg(pool.run(asset_msg, emb.name, candidates_msg(candidates), batch, progress,
+                                            cancelled, cost_class=skill.name))
 
     def _previews(self, bag_path, asset, annotation, points, labels, parts, drawn):
         """PNG pictures next to the bag; a drawing failure is logged, the annotation stands."""

@@ -15,13 +15,18 @@ from typing import Callable, Deque, Dict, Iterable, List, Optional
 
 from aa_core.embodiment import CONFIG_DIR
 
-NODE_MODULES = ("aa_vl_node.node", "aa_optimizer_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
+# one of each; the validators and optimizers are pools of their own, started N at a time
+NODE_MODULES = ("aa_vl_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
 # nodes that write bags and take the graph's output_dir
 RECORDING_NODES = ("aa_candidate_node.node", "aa_rollout_node.node")
 # nodes that open asset files and take the graph's asset_roots
 ASSET_READING_NODES = ("aa_vl_node.node", "aa_candidate_node.node", "aa_rollout_node.node")
 ROLLOUT_MODULE = "aa_rollout_node.node"
 VALIDATOR_MODULE = "aa_validator_node.node"
+OPTIMIZER_MODULE = "aa_optimizer_node.node"
+# module -> (word, worker id prefix) of the pools: worker i is the node aa_<word>_<i> with the
+# worker_id <prefix>_<i>; the prefixes differ so that a worker_id names one process of the graph
+POOLS = {VALIDATOR_MODULE: ("validator", "worker"), OPTIMIZER_MODULE: ("optimizer", "optimizer")}
 
 # A node that dies more than MAX_RESTARTS times within RESTART_WINDOW s is given up on:
 # it is broken (bad config, a crash at start), not unlucky.
@@ -75,7 +80,8 @@ class NodeSpec:
 
 
 def node_specs(validators: int, output_dir, config_dir, asset_roots: Iterable[str] = (),
-               rollout_workers: int = 2, prestart_rollouts: bool = False) -> List[NodeSpec]:
+               rollout_workers: int = 2, prestart_rollouts: bool = False,
+               optimizers: int = 1) -> List[NodeSpec]:
     """The graph's nodes; `aa up` and launch/annotate.launch.py both start exactly these."""
     specs = []
     for module in NODE_MODULES:
@@ -87,9 +93,10 @@ def node_specs(validators: int, output_dir, config_dir, asset_roots: Iterable[st
         if module == ROLLOUT_MODULE:
             params.update(rollout_workers=int(rollout_workers), prestart_workers=bool(prestart_rollouts))
         specs.append(NodeSpec(module, module.split(".")[0], params))
-    for i in range(validators):
-        specs.append(NodeSpec(VALIDATOR_MODULE, f"aa_validator_{i}",
-                              {"config_dir": str(config_dir), "worker_id": f"worker_{i}"}))
+    for module, count in ((VALIDATOR_MODULE, validators), (OPTIMIZER_MODULE, optimizers)):
+        word, worker = POOLS[module]
+        specs += [NodeSpec(module, f"aa_{word}_{i}", {"config_dir": str(config_dir), "worker_id": f"{worker}_{i}"})
+                  for i in range(count)]
     return specs
 
 
@@ -120,7 +127,8 @@ class Graph:
     rollout node owns (it starts them itself); ``prestart_rollouts`` has it
     start them with the node instead of at its first goal. ``asset_roots``
     are the folders the nodes may read assets (and bags) from; empty: any
-    readable path. ``localhost_only`` keeps the nodes' DDS discovery on this
+    readable path. ``optimizers`` is the number of optimizer processes (a pool,
+    like the ``validators``). ``localhost_only`` keeps the nodes' DDS discovery on this
     machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), as for a private graph.
 
     A node process that exits while the graph is not stopping is restarted
@@ -134,10 +142,12 @@ class Graph:
                  config_dir: pathlib.Path = CONFIG_DIR, log_dir: Optional[pathlib.Path] = None,
                  extra_params: Optional[List[str]] = None, rollout_workers: int = 2,
                  prestart_rollouts: bool = False, asset_roots: Iterable = (),
-                 localhost_only: bool = False, log: Optional[Callable[[str], None]] = None):
+                 localhost_only: bool = False, log: Optional[Callable[[str], None]] = None,
+                 optimizers: int = 1):
         self.domain = domain
         self.localhost_only = localhost_only
         self.validators = validators
+        self.optimizers = optimizers
         self.rollout_workers = rollout_workers
         self.prestart_rollouts = prestart_rollouts
         self.output_dir = pathlib.Path(output_dir).resolve()
@@ -175,7 +185,7 @@ class Graph:
     def _members(self) -> List[_Member]:
         return [_Member(spec.module, spec.name, self._command(spec))
                 for spec in node_specs(self.validators, self.output_dir, self.config_dir, self.asset_roots,
-                                       self.rollout_workers, self.prestart_rollouts)]
+                                       self.rollout_workers, self.prestart_rollouts, self.optimizers)]
 
     def _log_path(self, member: _Member) -> Optional[pathlib.Path]:
         return self.log_dir / f"{member.name}.log" if self.log_dir is not None else None
@@ -232,15 +242,16 @@ class Graph:
     def broken(self) -> Optional[str]:
         """Why the graph cannot serve any more, or None.
 
-        Every node but the validators is needed; validators are a pool
-        (others may join from other hosts), so only losing all of them breaks it.
+        Every node but the validators and optimizers is needed; those are pools
+        (others may join from other hosts), so only losing all of one pool breaks it.
         """
-        single = [m.name for m in self.members if m.module != VALIDATOR_MODULE and m.given_up]
+        single = [m.name for m in self.members if m.module not in POOLS and m.given_up]
         if single:
             return f"{', '.join(single)} could not be kept up"
-        validators = [m for m in self.members if m.module == VALIDATOR_MODULE]
-        if validators and all(m.given_up for m in validators):
-            return "no validator could be kept up"
+        for module, (word, _) in POOLS.items():
+            pool = [m for m in self.members if m.module == module]
+            if pool and all(m.given_up for m in pool):
+                return f"no {word} could be kept up"
         return None
 
     def start_supervisor(self) -> None:

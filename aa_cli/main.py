@@ -2,7 +2,7 @@
 
     aa annotate ASSET... [--skills grasp] [--embodiment franka_panda] [--out DIR] [--seed N] [--json]
     aa rollout BAG_OR_ASSET [--episodes N] [--seed S] [--baseline] [--workers W] [--json]
-    aa up [--domain N] [--validators N] [--asset-root DIR]...
+    aa up [--domain N] [--validators N] [--optimizers N] [--asset-root DIR]...
     aa bank BAG
     aa replay BAG
     aa export BAG --format {acronym,annotation,hdf5,moveit} --out DIR [--json]
@@ -95,13 +95,15 @@ def cmd_up(args) -> int:
     domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
     graph = Graph(domain, args.validators, pathlib.Path(args.out),
                   log_dir=pathlib.Path(args.out) / "logs" if args.logs else None,
-                  rollout_workers=args.workers, asset_roots=up_asset_roots(args), extra_params=args.ros_args)
+                  rollout_workers=args.workers, asset_roots=up_asset_roots(args), extra_params=args.ros_args,
+                  optimizers=args.optimizers)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     graph.start()
     print(f"graph up on ROS domain {domain}: {len(graph.procs)} processes "
-          f"({args.validators} validators; the rollout node runs {args.workers} workers); "
+          f"({args.validators} validators, {args.optimizers} optimizers; the rollout node runs "
+          f"{args.workers} workers); "
           f"bags under {graph.output_dir}; assets from {', '.join(graph.asset_roots)}; Ctrl-C stops", flush=True)
     code = 0
     while not stop.wait(0.5):
@@ -305,8 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS domain of a running graph (default: $ROS_DOMAIN_ID if set, else a private graph on a "
                         "random domain that discovers only this machine)")
     a.add_argument("--validators", type=int, default=cores, help=f"validator processes (default {cores})")
+    a.add_argument("--optimizers", type=int, default=cores, help=f"optimizer processes (default {cores})")
     a.add_argument("--parallel", type=int, default=2,
-                   help="assets annotated at once, sharing the validator pool (default 2)")
+                   help="assets annotated at once, sharing the optimizer and validator pools (default 2)")
     a.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
     a.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     a.set_defaults(func=cmd_annotate)
@@ -317,6 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "embodiments.franka_panda.skills.grasp.validation.lateral_friction:=1.5")
     u.add_argument("--domain", type=int, default=None, help="ROS domain (default $ROS_DOMAIN_ID or 0)")
     u.add_argument("--validators", type=int, default=cores)
+    u.add_argument("--optimizers", type=int, default=cores)
     u.add_argument("--out", default="annotations")
     u.add_argument("--logs", action="store_true")
     u.add_argument("--workers", type=int, default=2, help="rollout worker processes (default 2)")
@@ -345,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ROS domain of a running graph (default: $ROS_DOMAIN_ID if set, else a private graph on a "
                         "random domain that discovers only this machine)")
     ro.add_argument("--validators", type=int, default=cores, help=f"validator processes (default {cores})")
+    ro.add_argument("--optimizers", type=int, default=cores, help=f"optimizer processes (default {cores})")
     ro.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
     ro.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     ro.set_defaults(func=cmd_rollout)
@@ -367,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ROS domain of a running graph (default: $ROS_DOMAIN_ID if set, else a private "
                          "graph on a random domain that discovers only this machine)")
     bn.add_argument("--validators", type=int, default=cores)
+    bn.add_argument("--optimizers", type=int, default=cores)
     bn.add_argument("--parallel", type=int, default=2)
     bn.add_argument("--logs", action="store_true")
     bn.add_argument("--json-out", default="", help="also write the figures to this JSON file")
@@ -413,9 +419,10 @@ def main(argv=None) -> int:
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(own)
     args.ros_args = ros_args
-    if getattr(args, "validators", 1) < 1:
-        print("error: --validators must be >= 1", file=sys.stderr)
-        return 2
+    for pool in ("validators", "optimizers"):
+        if getattr(args, pool, 1) < 1:
+            print(f"error: --{pool} must be >= 1", file=sys.stderr)
+            return 2
     if getattr(args, "workers", None) is not None and args.workers < 1:
         print("error: --workers must be >= 1", file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 
-from .graph import NODE_MODULES, Graph, random_domain
+from .graph import NODE_MODULES, POOLS, Graph, random_domain
 from .summary import (annotation_summary, candidate_records, figures_json, format_annotation, format_asset,
                       pair_figures)
 
@@ -298,7 +298,7 @@ class GraphSession:
                 raise RuntimeError(f"the graph on ROS domain {self.domain} has no {missing}")
             if not all(found):
                 sys.stderr.write(f"starting the graph on ROS domain {self.domain} "
-                                 f"({self.args.validators} validators)\n")
+                                 f"({self.args.validators} validators, {self.args.optimizers} optimizers)\n")
                 self.out_dir.mkdir(parents=True, exist_ok=True)  # an asset root must exist
                 self.graph = Graph(self.domain, self.args.validators, self.out_dir,
                                    log_dir=self.out_dir / "logs" if self.args.logs else None,
@@ -306,7 +306,7 @@ class GraphSession:
                                    prestart_rollouts=self.rollouts,
                                    asset_roots=private_asset_roots(self.args, self.inputs),
                                    localhost_only=not self.domain_given, extra_params=self.ros_args,
-                                   log=log_line).start()
+                                   log=log_line, optimizers=self.args.optimizers).start()
                 self.graph.start_supervisor()
                 deadline = time.monotonic() + GRAPH_START_TIMEOUT
                 for c in needed:
@@ -316,7 +316,7 @@ class GraphSession:
                             raise RuntimeError(f"the graph did not come up ({broken or 'timed out'}; "
                                                "run with --logs to see why)")
                 if self.annotate:
-                    wait_for_validators(self.node, deadline)
+                    wait_for_pools(self.node, deadline)
             else:
                 ignored = [flag for flag, used in
                            (("--workers", self.rollouts and getattr(self.args, "workers", None) is not None),
@@ -332,9 +332,10 @@ class GraphSession:
     def _graph_nodes(self) -> list:
         """Names of this project's nodes in this namespace of the domain (a graph may be starting there)."""
         ours = {m.split(".")[0] for m in NODE_MODULES}
+        workers = tuple(f"aa_{word}" for word, _ in POOLS.values())
         here = self.node.get_namespace()
         return [n for n, ns in self.node.get_node_names_and_namespaces()
-                if ns == here and (n in ours or n.startswith("aa_validator"))]
+                if ns == here and (n in ours or n.startswith(workers))]
 
     def __exit__(self, *exc):
         import rclpy
@@ -460,12 +461,14 @@ class BatchRunner:
         return report
 
 
-def wait_for_validators(node, deadline):
+def wait_for_pools(node, deadline):
+    """Until a validator and an optimizer are on the graph (or ``deadline``)."""
     from aa_ros import qos
 
     while time.monotonic() < deadline:
-        prefix = node.resolve_service_name(qos.VALIDATOR_PREFIX) + "/"
-        if any(n.startswith(prefix) for n, _ in node.get_service_names_and_types()):
+        prefixes = [node.resolve_service_name(p) + "/" for p in (qos.VALIDATOR_PREFIX, qos.OPTIMIZER_PREFIX)]
+        names = [n for n, _ in node.get_service_names_and_types()]
+        if all(any(n.startswith(p) for n in names) for p in prefixes):
             return
         time.sleep(0.2)
 

@@ -1,12 +1,18 @@
-"""aa_optimizer_node: /aa/optimize_candidates -> templated, collision-checked candidates.
+"""aa_optimizer_node: one worker of the optimizer pool -> templated, collision-checked candidates.
 
-Each candidate goes through its skill's template (``Skill.optimize``); what a
-skill needs per embodiment (its collision model) is built once and kept.
+Serves /aa/optimizers/<worker_id>/optimize_candidates; the coordinator shards
+candidates over every worker on the ROS domain by that name pattern, as it does
+over the validators, so optimizers started on other hosts join the pool by
+starting this node. Each candidate goes through its skill's template
+(``Skill.optimize``); what a skill needs per embodiment (its collision model) is
+built once and kept.
 """
 from __future__ import annotations
 
 import logging
 import threading
+
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from aa_core import skills
 from aa_interfaces.srv import OptimizeCandidates
@@ -19,12 +25,17 @@ from aa_ros.spin import answer_errors, run_node
 class OptimizerNode(AANode):
     def __init__(self):
         super().__init__("aa_optimizer_node")
+        self.worker_id = self.worker_id_parameter()
         self.config_dir = self.config_dir_parameter()
         self._models = {}
         self._log = logging.getLogger(self.get_name())
         self._lock = threading.Lock()
-        self.create_service(OptimizeCandidates, qos.OPTIMIZE_SERVICE, answer_errors(self, self._optimize))
-        self.get_logger().info("ready")
+        # One optimization at a time: the pool counts a worker as one core. Its own group keeps
+        # the parameter services answering meanwhile.
+        self.create_service(OptimizeCandidates, qos.optimizer_service(self.worker_id),
+                            answer_errors(self, self._optimize),
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"optimizer {self.worker_id} ready")
 
     def _model(self, skill, emb):
         with self._lock:

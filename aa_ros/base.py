@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import logging
+import os
 import pathlib
+import socket
 import traceback
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -64,6 +66,11 @@ class AANode(Node):
     def param(self, name: str, default, description: str):
         """Declare parameter ``name`` with ``default`` and ``description``; its value."""
         return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+    def worker_id_parameter(self) -> str:
+        """``worker_id``: this worker's name in its pool, unique on the ROS domain (host and pid by default)."""
+        default_id = f"{socket.gethostname().replace('-', '_')}_{os.getpid()}"
+        return self.param("worker_id", default_id, "unique name of this worker in the pool")
 
     def config_dir_parameter(self) -> pathlib.Path:
         """``config_dir``: the folder holding ``embodiments/<name>.yaml``; declares their values too.

@@ -8,11 +8,13 @@ NAMESPACE = "aa"
 ANNOTATE_SERVICE = f"{NAMESPACE}/annotate_asset"
 ANNOTATE_ACTION = f"{NAMESPACE}/annotate"
 GROUND_SERVICE = f"{NAMESPACE}/ground_asset"
-OPTIMIZE_SERVICE = f"{NAMESPACE}/optimize_candidates"
-# Each validator serves VALIDATOR_PREFIX/<worker>/validate_candidates; the
-# coordinator discovers the pool from the ROS graph by this pattern.
+# Each validator serves VALIDATOR_PREFIX/<worker>/validate_candidates, each optimizer
+# OPTIMIZER_PREFIX/<worker>/optimize_candidates; the coordinator discovers both pools from the
+# ROS graph by these patterns, so a worker on another host joins by starting its node.
 VALIDATOR_PREFIX = f"{NAMESPACE}/validators"
 VALIDATOR_SERVICE_SUFFIX = "validate_candidates"
+OPTIMIZER_PREFIX = f"{NAMESPACE}/optimizers"
+OPTIMIZER_SERVICE_SUFFIX = "optimize_candidates"
 BANK_TOPIC = f"{NAMESPACE}/candidate_banks"
 MARKER_TOPIC = f"{NAMESPACE}/markers"
 ANNOTATION_TOPIC = f"{NAMESPACE}/annotations"
@@ -86,3 +88,7 @@ def topic_qos(topic: str) -> QoSProfile:
 
 def validator_service(worker: str) -> str:
     return f"{VALIDATOR_PREFIX}/{worker}/{VALIDATOR_SERVICE_SUFFIX}"
+
+
+def optimizer_service(worker: str) -> str:
+    return f"{OPTIMIZER_PREFIX}/{worker}/{OPTIMIZER_SERVICE_SUFFIX}"

@@ -9,8 +9,6 @@ in its skill's world (``Skill.world`` / ``Skill.validate``), kept per
 from __future__ import annotations
 
 import logging
-import os
-import socket
 import threading
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -26,8 +24,7 @@ from aa_ros.spin import answer_errors, run_node
 class ValidatorNode(AANode):
     def __init__(self):
         super().__init__("aa_validator_node")
-        default_id = f"{socket.gethostname().replace('-', '_')}_{os.getpid()}"
-        self.worker_id = self.param("worker_id", default_id, "unique name of this worker in the pool")
+        self.worker_id = self.worker_id_parameter()
         self.config_dir = self.config_dir_parameter()
         self._worlds = {}
         # One simulation per process: requests are served one at a time.

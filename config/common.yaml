@@ -4,10 +4,10 @@
     default_embodiment: franka_panda
     candidate_budget: 4000                 # candidates generated per (asset, skill) when a request says 0
     max_candidate_budget: 100000           # requests above this are refused
-    validator_batch: 64                    # candidates per validation request
-    max_concurrent_requests: 2             # annotations run at once, sharing the validator pool
+    validator_batch: 64                    # most candidates per validation request (fewer: every validator gets work)
+    max_concurrent_requests: 2             # annotations run at once, sharing the optimizer and validator pools
     max_queued_requests: 4                 # more wait for a slot; beyond that a request is answered "busy"
-    service_timeout: 600.0                 # s, per stage call
+    service_timeout: 600.0                 # s, per stage call and per optimizer or validator batch
     output_dir: annotations                # bags go under this directory (relative: to the working dir)
     asset_roots: []                        # folders assets and bags may be read from; empty: any
                                            # readable path (`aa up` passes its --asset-root folders)

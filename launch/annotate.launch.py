@@ -1,6 +1,6 @@
 """The AnnotateAnything graph under ros2 launch: the nodes `aa up` starts, respawned when they die.
 
-    ros2 launch annotate_anything annotate.launch.py validators:=4 out:=/data/annotations
+    ros2 launch annotate_anything annotate.launch.py validators:=4 optimizers:=4 out:=/data/annotations
     ros2 launch annotate_anything annotate.launch.py params_file:=my_overrides.yaml namespace:=left
 
 The node list is aa_cli.graph.node_specs, the one `aa up` starts, so the two cannot drift apart.
@@ -18,6 +18,7 @@ from aa_core.embodiment import CONFIG_DIR
 PACKAGE = "annotate_anything"
 ARGUMENTS = (
     ("validators", str(os.cpu_count() or 1), "validator processes"),
+    ("optimizers", str(os.cpu_count() or 1), "optimizer processes"),
     ("out", "annotations", "folder the bags go to"),
     ("rollout_workers", "2", "PyBullet worker processes of the rollout node"),
     ("asset_roots", "", "comma-separated folders assets may be read from (empty: any readable path)"),
@@ -35,7 +36,7 @@ def _nodes(context):
     return [Node(package=PACKAGE, executable=spec.executable, name=spec.name, namespace=arg("namespace"),
                  parameters=[*files, spec.params], respawn=True, respawn_delay=1.0, output="screen")
             for spec in node_specs(int(arg("validators")), os.path.abspath(arg("out")), config_dir, roots,
-                                   int(arg("rollout_workers")))]
+                                   int(arg("rollout_workers")), optimizers=int(arg("optimizers")))]
 
 
 def generate_launch_description():

@@ -63,9 +63,9 @@ def launched_nodes(launch_file, **overrides):
 
 def test_launch_file_starts_the_nodes_aa_up_starts(launch_file, tmp_path):
     roots = [str(tmp_path / "a"), str(tmp_path / "b")]
-    nodes = launched_nodes(launch_file, validators="3", out=str(tmp_path / "out"), asset_roots=",".join(roots),
-                           rollout_workers="4")
-    graph = Graph(0, 3, tmp_path / "out", asset_roots=roots, rollout_workers=4)
+    nodes = launched_nodes(launch_file, validators="3", optimizers="2", out=str(tmp_path / "out"),
+                           asset_roots=",".join(roots), rollout_workers="4")
+    graph = Graph(0, 3, tmp_path / "out", asset_roots=roots, rollout_workers=4, optimizers=2)
 
     assert [n.kwargs["name"] for n in nodes] == [m.name for m in graph.members]
     scripts = {ep.name: ep.value for ep in importlib.metadata.distribution("annotate_anything").entry_points
@@ -88,8 +88,12 @@ def test_launch_file_starts_the_nodes_aa_up_starts(launch_file, tmp_path):
 
 def test_launch_arguments_reach_the_nodes(launch_file, tmp_path):
     extra = tmp_path / "mine.yaml"
-    nodes = launched_nodes(launch_file, validators="1", params_file=str(extra), namespace="left")
+    nodes = launched_nodes(launch_file, validators="1", optimizers="3", params_file=str(extra), namespace="left")
     assert sum(n.kwargs["executable"] == "aa_validator_node" for n in nodes) == 1
+    optimizers = [n.kwargs for n in nodes if n.kwargs["executable"] == "aa_optimizer_node"]
+    assert [o["name"] for o in optimizers] == ["aa_optimizer_0", "aa_optimizer_1", "aa_optimizer_2"]
+    # each serves aa/optimizers/<worker_id>/optimize_candidates: the ids must differ from the validators'
+    assert [o["parameters"][-1]["worker_id"] for o in optimizers] == ["optimizer_0", "optimizer_1", "optimizer_2"]
     for n in nodes:
         assert n.kwargs["namespace"] == "left"
         assert n.kwargs["parameters"][1] == str(extra)  # after common.yaml: it overrides it

@@ -23,7 +23,7 @@ def graph(tmp_path_factory):
     out = tmp_path_factory.mktemp("bags")
     domain = free_domain()
     proc = subprocess.Popen([str(AA), "up", "--domain", str(domain), "--validators", "2",
-                             "--out", str(out), "--logs"],
+                             "--optimizers", "2", "--out", str(out), "--logs"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     yield {"domain": domain, "out": out, "proc": proc}
     proc.send_signal(signal.SIGINT)

@@ -24,7 +24,7 @@ def _validator(domain, namespace, worker):
 def test_a_coordinator_pools_only_the_validators_of_its_namespace():
     import rclpy
 
-    from aa_candidate_node.validator_pool import ValidatorPool
+    from aa_candidate_node.worker_pool import VALIDATORS, WorkerPool
 
     domain = random.SystemRandom().randint(1, 101)
     procs = [_validator(domain, "/left", "w_left"), _validator(domain, "/", "w_root")]
@@ -33,7 +33,8 @@ def test_a_coordinator_pools_only_the_validators_of_its_namespace():
     try:
         left = rclpy.create_node("aa_candidate_node", namespace="/left", context=ctx)
         root = rclpy.create_node("aa_candidate_node", context=ctx)
-        pools = {"left": ValidatorPool(left, None, 10.0, 10.0), "root": ValidatorPool(root, None, 10.0, 10.0)}
+        pools = {"left": WorkerPool(left, None, VALIDATORS, 10.0, 10.0),
+                 "root": WorkerPool(root, None, VALIDATORS, 10.0, 10.0)}
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not all(p.workers() for p in pools.values()):
             time.sleep(0.2)
