@@ -305,22 +305,20 @@ def _convex_holds(points, normals, tree, hand, params, max_width, rng):
             u = np.cross(axis, [1.0, 0.0, 0.0])
         u /= np.linalg.norm(u)
         v = np.cross(axis, u)
-        best = None
-        for k in range(APPROACH_RING):
-            th = 2 * math.pi * k / APPROACH_RING
-            d = math.cos(th) * u + math.sin(th) * v
-            if d[2] < -0.3:
-                continue   # the object rests on something below
-            back = _backoff(hand, points, 0.5 * (points[i] + points[j]), d, params)
-            if back <= params.max_backoff and (best is None or back < best[0] - 1e-9):
-                best = (back, d)
-        if best is None:
+        th = 2 * math.pi * np.arange(APPROACH_RING) / APPROACH_RING
+        ring = np.cos(th)[:, None] * u + np.sin(th)[:, None] * v
+        ring = ring[ring[:, 2] >= -0.3]   # the object rests on something below
+        if not len(ring):
             continue
-        prop = _place(hand, points, normals, tree, params, i, j, axis, best[1])
+        backs = _backoffs(hand, points, 0.5 * (points[i] + points[j]), ring, params)
+        k = int(np.argmin(backs))          # the first of equal ones, as the ring goes round
+        if backs[k] > params.max_backoff:
+            continue
+        prop = _place(hand, points, normals, tree, params, i, j, axis, ring[k])
         if prop is not None:
             # accessible, antipodal pairs first; a wide pair is harder for the span
             width = np.linalg.norm(points[j] - points[i]) / max_width
-            found.append((s - best[0] / params.max_backoff - 0.5 * width, prop))
+            found.append((s - backs[k] / params.max_backoff - 0.5 * width, prop))
     return found
 
 
@@ -328,14 +326,15 @@ def _subset(idx, n, rng):
     return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
 
 
-def _backoff(hand, points, mid, d, params) -> float:
-    """How far the hand must retreat along ``d`` so its palm clears the object under it by ``standoff``."""
+def _backoffs(hand, points, mid, dirs, params) -> np.ndarray:
+    """(k,) how far the hand must retreat along each unit ``dirs`` (k, 3) so its palm clears the object
+    under it by ``standoff``."""
     rel = points - mid
-    along = rel @ d
-    radial = np.linalg.norm(rel - along[:, None] * d, axis=1)
-    under = along[radial <= params.footprint]
-    reach = float(under.max()) if len(under) else 0.0
-    return max(0.0, reach + params.standoff - hand.depth)
+    along = rel @ dirs.T
+    # distance from the approach line, by Pythagoras (clipped: rounding may dip below zero)
+    radial2 = np.maximum(np.einsum("ij,ij->i", rel, rel)[:, None] - along * along, 0.0)
+    reach = np.where(radial2 <= params.footprint ** 2, along, -np.inf).max(axis=0)
+    return np.maximum(0.0, np.where(np.isfinite(reach), reach, 0.0) + params.standoff - hand.depth)
 
 
 def _place(hand, points, normals, tree, params, i, j, axis, approach) -> Optional[HandProposal]:
@@ -346,7 +345,7 @@ def _place(hand, points, normals, tree, params, i, j, axis, approach) -> Optiona
     obj = np.stack([a, n, np.cross(a, n)], axis=1)
     rot = obj @ hand.frame.T
     mid = 0.5 * (points[i] + points[j])
-    back = _backoff(hand, points, mid, -n, params)
+    back = float(_backoffs(hand, points, mid, -n[None, :], params)[0])
     wrist = np.eye(4)
     wrist[:3, :3] = rot
     wrist[:3, 3] = mid - rot @ hand.mid - back * n

@@ -128,7 +128,7 @@
           samples: 3000                        # surface points sampled per anchor
           candidates: 600                      # thumb points tried per category
           nms_radius: 0.015                    # m between the thumb targets of one category
-          max_per_category: 12
+          max_per_category: 150                # the budget takes a share of them across anchors
           standoff: 0.01                       # m palm clearance from the object along the approach
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
@@ -174,8 +174,8 @@
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
         augmentation:                          # jittered copies of validated grasps, optimized and validated again
-          max_parents: 10                      # best validated grasps per asset that get augmented (0: off)
-          per_parent: 2                        # jittered starts each
+          max_parents: 30                      # best validated grasps per asset that get augmented (0: off)
+          per_parent: 4                        # jittered starts each
           position_sigma: 0.005                # m, wrist position jitter (per axis)
           rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)
           joint_sigma: 0.05                    # rad, joint offsets (clipped to the limits)
@@ -235,8 +235,8 @@
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
         augmentation:                          # jittered copies of validated pairs, each hand on its own
-          max_parents: 6                       # best validated pairs per asset that get augmented (0: off)
-          per_parent: 2                        # jittered starts each
+          max_parents: 20                      # best validated pairs per asset that get augmented (0: off)
+          per_parent: 4                        # jittered starts each
           position_sigma: 0.005                # m, wrist position jitter (per axis)
           rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)
           joint_sigma: 0.05                    # rad, joint offsets (clipped to the limits)

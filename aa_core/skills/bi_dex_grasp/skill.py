@@ -35,7 +35,7 @@ class BimanualDexGrasp(Skill):
     paper = PaperFigures(pass_rate=27.4, ready_rate=82.4, ann_per_min=95, accept_per_ready=290, exec_rate=88.5)
     executor = None
     symmetric_hand = False
-    # two hand optimizations a candidate, about 1.2 s: requests stay well inside the service timeout
+    # two hand optimizations a candidate, about 0.1 s: a batch is a few seconds of one core
     optimize_batch = 32
 
     def configure(self, emb: EmbodimentFile) -> BiDexGraspView:

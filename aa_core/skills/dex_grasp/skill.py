@@ -46,7 +46,7 @@ class DexGrasp(Skill):
     executor = "aa_core.skills.dex_grasp.executor:EpisodeRunner"
     # four fingers and a thumb: turned about the palm normal it is another grasp
     symmetric_hand = False
-    # about half a second of optimization per candidate on one core
+    # about 50 ms of optimization per candidate: a batch is a few seconds of one core
     optimize_batch = 64
 
     def configure(self, emb: EmbodimentFile) -> DexGraspView:
