@@ -16,6 +16,7 @@ import pathlib
 import sys
 import time
 
+import numpy as np
 import pybullet_data
 
 # Everyday objects of pybullet_data that are object-sized as shipped (the
@@ -31,9 +32,38 @@ PAPER_ROLLOUTS = {"bank": (90.5, 300, 1.11), "baseline": (29.0, 70, 3.45)}
 HOUSEHOLD = ("bottle", "bread", "can", "cereal", "lemon", "milk")
 
 
-def suite(random_count: int, everyday: bool, household: bool = False) -> list:
+# Large enough for two hands: the bounding box's longest side at least this, its middle side at
+# least LARGE_MIDDLE (m). Two Allegro palms side by side span about 0.2 m; the pairing wants the
+# wrists 0.10 m apart.
+LARGE_LONGEST, LARGE_MIDDLE = 0.15, 0.08
+
+
+def large_random_urdfs(count: int, scan: int = 1000) -> list:
+    """The first ``count`` random_urdfs (of the first ``scan``) large enough for two hands."""
+    from aa_core.assets.loading import load_asset
+    from aa_core.errors import AnnotateError
+
+    data = pathlib.Path(pybullet_data.getDataPath()) / "random_urdfs"
+    out = []
+    for i in range(scan):
+        if len(out) >= count:
+            break
+        path = data / f"{i:03d}" / f"{i:03d}.urdf"
+        try:
+            parts = load_asset(str(path)).collision_parts
+        except (AnnotateError, OSError):
+            continue   # the suite's known bad inputs (NaN vertices) are not large objects
+        v = np.concatenate([np.asarray(p.vertices, dtype=float) for p in parts])
+        side = np.sort(np.ptp(v, axis=0))
+        if side[2] >= LARGE_LONGEST and side[1] >= LARGE_MIDDLE:
+            out.append(str(path))
+    return out
+
+
+def suite(random_count: int, everyday: bool, household: bool = False, large: int = 0) -> list:
     data = pathlib.Path(pybullet_data.getDataPath())
     assets = [str(data / "random_urdfs" / f"{i:03d}" / f"{i:03d}.urdf") for i in range(random_count)]
+    assets += [a for a in large_random_urdfs(large) if a not in assets]
     if everyday:
         assets += [str(data / rel) for rel in EVERYDAY if (data / rel).exists()]
     if household:
@@ -86,7 +116,7 @@ def cmd_bench(args) -> int:
 
     from .session import BatchRunner, GraphSession
 
-    assets = suite(args.random, not args.no_everyday, args.household)
+    assets = suite(args.random, not args.no_everyday, args.household, args.large)
     if not args.skills:
         args.skills = served_skills(args.embodiment or "franka_panda")
     bound = measure_bound(args.embodiment or "franka_panda", args.skills)
@@ -110,7 +140,9 @@ def cmd_bench(args) -> int:
     lines = [
         f"suite: {len(assets)} assets ({args.random} random_urdfs"
         f"{' + everyday objects' if not args.no_everyday else ''}"
-        f"{' + robosuite household meshes' if args.household else ''}), wall clock {wall:.0f} s, "
+        f"{' + robosuite household meshes' if args.household else ''}"
+        f"{f' + {args.large} random_urdfs large enough for two hands' if args.large else ''}), "
+        f"wall clock {wall:.0f} s, "
         f"{args.validators} validators",
         format_rows(rows),
         "",

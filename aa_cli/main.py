@@ -362,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--random", type=int, default=100, help="first N of pybullet_data's random_urdfs")
     bn.add_argument("--no-everyday", action="store_true", help="leave out the everyday objects")
     bn.add_argument("--household", action="store_true", help="add robosuite's household meshes (bottle, can, ...)")
+    bn.add_argument("--large", type=int, default=0,
+                    help="add the first N random_urdfs large enough for two hands (box: longest side >= 15 cm, "
+                         "middle >= 8 cm)")
     bn.add_argument("--skills", nargs="+", default=None, metavar="SKILL",
                     help="skill families (default: every implemented one the embodiment serves)")
     bn.add_argument("--embodiment", default="")

@@ -16,15 +16,15 @@ Categories (the paper's single-hand ones are built here):
    :mod:`aa_core.hand.bimanual`.
 4. ``convex_hold``: thumb on one side, two or three fingertips on the
    opposite side: antipodal point pairs whose separation fits the hand's
-   span. The wrist comes in perpendicular to the pair axis, from the most
-   accessible of a ring of directions, never from below.
+   span. The wrist comes in perpendicular to the pair axis, from the
+   ``approaches`` most accessible of a ring of directions, never from below.
 
 In every category the wrist is first placed so that the relaxed
 hand's thumb-to-fingers midpoint sits on the contact pair's midpoint (the
 optimizer then only has to close the hand), then backed off along the
 approach until the palm clears the object by ``standoff``. Proposals of one
-category are spread by greedy non-maximum suppression on the thumb target
-(``nms_radius``).
+category are spread by greedy non-maximum suppression in pose: on the thumb
+target (``nms_radius``) and the wrist's orientation (``nms_angle``).
 """
 from __future__ import annotations
 
@@ -35,7 +35,6 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from aa_core.assets.sampling import non_maximum_suppression
 from aa_core.embodiment import build_block
 from aa_core.errors import ConfigError
 from aa_core.hand.kinematics import HandKinematics
@@ -61,7 +60,9 @@ class ProposalParams:
     samples: int = 3000
     candidates: int = 600           # thumb points tried per category (a seeded subset)
     nms_radius: float = 0.015
+    nms_angle: float = 0.35         # rad: within nms_radius, wrists turned less than this are one proposal
     max_per_category: int = 12
+    approaches: int = 3             # convex holds: most accessible approach directions kept per pair
     standoff: float = 0.01          # palm clearance from the object along the approach
     footprint: float = 0.04         # radius around the approach line that the palm covers
     min_width: float = 0.003
@@ -83,10 +84,11 @@ class ProposalParams:
         return build_block(cls, block, where).check(where)
 
     def check(self, where: str = "proposals") -> "ProposalParams":
-        for name in ("samples", "candidates", "max_per_category"):
+        for name in ("samples", "candidates", "max_per_category", "approaches"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{where}.{name}: must be >= 1, got {getattr(self, name)}")
-        for name in ("nms_radius", "footprint", "edge_radius", "rim_band", "finger_snap", "perimeter_band"):
+        for name in ("nms_radius", "nms_angle", "footprint", "edge_radius", "rim_band", "finger_snap",
+                     "perimeter_band"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(self, name)}")
         if not 1 <= len(self.fingers) <= 3:
@@ -197,9 +199,7 @@ def propose(kin: HandKinematics, points: np.ndarray, normals: np.ndarray, seed: 
             found = _convex_holds(points, normals, tree, hand, params, max_width, rng)
         if not found:
             continue
-        thumbs = np.array([f[1].targets[0].point for f in found])
-        keep = non_maximum_suppression(thumbs, np.array([f[0] for f in found]), params.nms_radius,
-                                       params.max_per_category)
+        keep = _suppress([f[1] for f in found], np.array([f[0] for f in found]), params)
         out.extend(CategoryProposal(c, found[i][1], float(found[i][0])) for i in keep)
     return tuple(out)
 
@@ -311,15 +311,42 @@ def _convex_holds(points, normals, tree, hand, params, max_width, rng):
         if not len(ring):
             continue
         backs = _backoffs(hand, points, 0.5 * (points[i] + points[j]), ring, params)
-        k = int(np.argmin(backs))          # the first of equal ones, as the ring goes round
-        if backs[k] > params.max_backoff:
-            continue
-        prop = _place(hand, points, normals, tree, params, i, j, axis, ring[k])
-        if prop is not None:
-            # accessible, antipodal pairs first; a wide pair is harder for the span
-            width = np.linalg.norm(points[j] - points[i]) / max_width
-            found.append((s - backs[k] / params.max_backoff - 0.5 * width, prop))
+        # the most accessible directions first (the first of equal ones, as the ring goes round)
+        for k in np.argsort(backs, kind="stable")[:params.approaches]:
+            if backs[k] > params.max_backoff:
+                break
+            prop = _place(hand, points, normals, tree, params, i, j, axis, ring[k])
+            if prop is not None:
+                # accessible, antipodal pairs first; a wide pair is harder for the span
+                width = np.linalg.norm(points[j] - points[i]) / max_width
+                found.append((s - backs[k] / params.max_backoff - 0.5 * width, prop))
     return found
+
+
+def _suppress(proposals: Sequence[HandProposal], scores: np.ndarray, params: "ProposalParams") -> np.ndarray:
+    """Greedy suppression in pose: indices of the best-scoring proposals, at most ``max_per_category``.
+
+    A proposal is dropped when a better kept one has its thumb target within
+    ``nms_radius`` and its wrist turned less than ``nms_angle`` from it: the
+    same contact taken from another side or across another axis is another
+    grasp (the bank's diversity counts it as one too only within 10 deg).
+    """
+    thumbs = np.array([p.targets[0].point for p in proposals])
+    rots = np.array([np.asarray(p.wrist)[:3, :3] for p in proposals])
+    tree = cKDTree(thumbs)
+    # angle(Ra, Rb) < a  <=>  trace(Ra^T Rb) > 1 + 2 cos(a)
+    min_trace = 1.0 + 2.0 * math.cos(params.nms_angle)
+    kept: list = []
+    suppressed = np.zeros(len(proposals), dtype=bool)
+    for i in np.argsort(-scores, kind="stable"):
+        if suppressed[i]:
+            continue
+        kept.append(i)
+        if len(kept) >= params.max_per_category:
+            break
+        near = np.asarray(tree.query_ball_point(thumbs[i], params.nms_radius), dtype=np.int64)
+        suppressed[near[np.einsum("kab,ab->k", rots[near], rots[i]) > min_trace]] = True
+    return np.asarray(kept, dtype=np.int64)
 
 
 def _subset(idx, n, rng):

@@ -132,7 +132,9 @@
           samples: 3000                        # surface points sampled per anchor
           candidates: 600                      # thumb points tried per category
           nms_radius: 0.015                    # m between the thumb targets of one category
+          nms_angle: 0.35                      # rad: within nms_radius, wrists turned less than this are one proposal
           max_per_category: 150                # the budget takes a share of them across anchors
+          approaches: 3                        # convex holds: most accessible approach directions kept per pair
           standoff: 0.01                       # m palm clearance from the object along the approach
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts
@@ -192,7 +194,9 @@
           samples: 3000                        # surface points sampled per anchor
           candidates: 600                      # thumb points tried per category
           nms_radius: 0.015                    # m between the thumb targets of one category
+          nms_angle: 0.35                      # rad: within nms_radius, wrists turned less than this are one proposal
           max_per_category: 12
+          approaches: 3                        # convex holds: most accessible approach directions kept per pair
           standoff: 0.01                       # m palm clearance from the object along the approach
           footprint: 0.04                      # m radius around the approach line the palm covers
           min_width: 0.003                     # m between thumb and finger contacts

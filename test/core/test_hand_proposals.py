@@ -52,9 +52,16 @@ def test_proposals_are_spread_on_the_surface_with_opposing_contacts(hand, shapes
     for cat in (1, 4):
         mine = [p.proposal for p in props if p.category == cat]
         assert 0 < len(mine) <= PARAMS.max_per_category
-        thumbs = np.array([p.targets[0].point for p in mine])
-        for a, b in itertools.combinations(thumbs, 2):
-            assert np.linalg.norm(a - b) >= PARAMS.nms_radius
+        # suppression in pose: two kept proposals differ in thumb target or in wrist orientation
+        same_contact_other_side = 0
+        for a, b in itertools.combinations(mine, 2):
+            apart = np.linalg.norm(np.subtract(a.targets[0].point, b.targets[0].point))
+            turned = np.arccos(np.clip((np.trace(a.wrist[:3, :3].T @ b.wrist[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+            assert apart >= PARAMS.nms_radius or turned >= PARAMS.nms_angle - 1e-9, (apart, turned)
+            same_contact_other_side += apart < PARAMS.nms_radius
+        if cat == 4:
+            # a convex pair is taken from several of its accessible directions
+            assert same_contact_other_side > 0
         for p in mine:
             assert p.targets[0].sphere == THUMB and len(p.targets) >= 2
             assert all(t.sphere.endswith("_tip") for t in p.targets[1:])

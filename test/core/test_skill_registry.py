@@ -134,3 +134,16 @@ def test_the_bench_bound_is_measured_by_a_skill_world():
     assert bound["skill"] in skills.REGISTRY and bound["steps_per_second"] > 100
     # a skill the embodiment does not serve is passed over, not configured
     assert measure_bound("franka_panda", ["dex_grasp", "grasp"], seconds=0.3)["skill"] == "grasp"
+
+
+def test_the_large_suite_holds_only_objects_large_enough_for_two_hands():
+    from aa_cli.bench import LARGE_LONGEST, LARGE_MIDDLE, large_random_urdfs
+
+    scan = 30
+    large = large_random_urdfs(100, scan=scan)
+    assert 0 < len(large) < scan and large_random_urdfs(1, scan=scan) == large[:1]
+    for i in range(scan):
+        path = str(pathlib.Path(DATA) / "random_urdfs" / f"{i:03d}" / f"{i:03d}.urdf")
+        v = np.concatenate([p.vertices for p in load_asset(path).collision_parts])
+        side = np.sort(np.ptp(v, axis=0))
+        assert (path in large) == (side[2] >= LARGE_LONGEST and side[1] >= LARGE_MIDDLE), (path, side)
