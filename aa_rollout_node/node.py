@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import pathlib
 import threading
@@ -73,6 +74,9 @@ from .collection import (PlaybackClock, bank_key, banks_for, complete_part_names
 from .workers import EPISODE_ATTEMPTS, RolloutPool, episode_jobs
 
 SHUTTING_DOWN = "the rollout node is shutting down"
+# s without a new bank of an asset after which its banks on the topic count as complete (the
+# coordinator publishes one asset's banks back to back)
+BANK_SETTLE = 0.5
 # assets whose banks from the bank topic are kept for asset_uri goals (the topic itself latches
 # only BANK_QOS.depth banks); older ones need bag_path
 CACHED_ASSETS = 32
@@ -157,6 +161,7 @@ class RolloutNode(AANode):
         self._lock = threading.Lock()     # guards the two maps below
         # the latest assets' banks and annotations, oldest evicted: a long batch must not grow the node
         self._banks: "OrderedDict[str, Dict[tuple, CandidateBank]]" = OrderedDict()
+        self._bank_arrived: Dict[str, float] = {}       # asset key -> monotonic time of its latest bank
         self._annotations: "OrderedDict[str, AssetAnnotation]" = OrderedDict()
         self._busy = threading.Lock()     # one collection at a time: the workers are shared
         self._pool: Optional[RolloutPool] = None
@@ -223,6 +228,7 @@ class RolloutNode(AANode):
         with self._lock:
             key = _uri_key(msg.asset_uri)
             self._banks.setdefault(key, {})[bank_key(msg)] = msg
+            self._bank_arrived[key] = time.monotonic()
             _keep_latest(self._banks, key)
 
     def _on_annotation(self, msg: AssetAnnotation) -> None:
@@ -360,13 +366,15 @@ class RolloutNode(AANode):
     def _banks_from_topic(self, asset_uri: str, cancelled):
         key = _uri_key(asset_uri)
         # The coordinator publishes the banks just before it answers its client, so a client that
-        # goes straight on to ask for rollouts may be a moment ahead of the bank topic.
+        # goes straight on to ask for rollouts may be a moment ahead of the bank topic, or see only
+        # the first of an asset's banks (one per anchor): wait until they stop coming.
         deadline = time.monotonic() + self.cfg.bank_wait
         while True:
             with self._lock:
                 banks = list(self._banks.get(key, {}).values())
                 annotation = self._annotations.get(key)
-            if banks or time.monotonic() >= deadline:
+                quiet = time.monotonic() - self._bank_arrived.get(key, -math.inf)
+            if (banks and quiet >= BANK_SETTLE) or time.monotonic() >= deadline:
                 break
             if cancelled():
                 raise Cancelled()

@@ -192,8 +192,9 @@ def test_the_gravity_re_tests_catch_a_grasp_that_only_just_lifts(setup):
     kin, block, sdf, grasp = setup
     w = HandValidationWorld(kin, HandValidationParams.from_block(block["validation"]), LOG)
     try:
-        # 0.6 kg: the three fingertips lift it straight up but not 1.5 g sideways
-        w.set_object(_cube("cube6cm_dense", mass=0.6))
+        # 0.5 kg: the three fingertips lift it straight up (about 5 mm of drop; 0.6 kg is on the
+        # 2 cm limit) but not 1.5 g sideways
+        w.set_object(_cube("cube6cm_dense", mass=0.5))
         assert w.validate(grasp, sdf).passed
         robust = w.robustness(RobustnessParams.from_block(block["robustness"]), seed=3)
     finally:
