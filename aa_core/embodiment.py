@@ -456,6 +456,20 @@ def build_block(cls, block: dict, where: str, ignore: Tuple[str, ...] = (), opti
 PARALLEL_JAW = "parallel_jaw"
 
 
+def check_bounds(params, where: str, names: Tuple[str, ...], low: float, strict: bool = False) -> None:
+    """Each field ``names`` of ``params`` at least ``low`` (above it when ``strict``; NaN never is).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``where``, the field and its value.
+    """
+    for name in names:
+        value = getattr(params, name)
+        if not (value > low if strict else value >= low):
+            raise ConfigError(f"{where}.{name}: must be {'>' if strict else '>='} {low}, got {value}")
+
+
 def parallel_jaw_view(emb: EmbodimentFile, skill: str, optional_blocks: Tuple[str, ...] = ()) -> Embodiment:
     """The :class:`Embodiment` of a parallel-jaw skill: its gripper and its block.
 

@@ -65,7 +65,7 @@ from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple
 import numpy as np
 from scipy.optimize import minimize
 
-from aa_core.embodiment import build_block
+from aa_core.embodiment import build_block, check_bounds
 from aa_core.errors import ConfigError
 from aa_core.hand.description import CollisionSphere
 from aa_core.hand.kernels import TERM_ORDER, exp_so3, objective
@@ -127,12 +127,9 @@ class OptimizerParams:
         unknown = [s for s in params.stages if s not in STAGE_WEIGHTS]
         if not params.stages or unknown:
             raise ConfigError(f"{where}.stages: expected stages among {list(STAGES)}, got {list(params.stages)}")
-        for name in ("max_iterations", "ftol", "gtol", "finite_difference_step", "max_line_search_steps"):
-            if not getattr(params, name) > 0:
-                raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(params, name)}")
-        for name in ("inactive_clearance", "palm_clearance", "self_collision_margin", "contact_gap"):
-            if not getattr(params, name) >= 0:
-                raise ConfigError(f"{where}.{name}: must be >= 0, got {getattr(params, name)}")
+        check_bounds(params, where, ("max_iterations", "ftol", "gtol", "finite_difference_step",
+                                     "max_line_search_steps"), 0, strict=True)
+        check_bounds(params, where, ("inactive_clearance", "palm_clearance", "self_collision_margin", "contact_gap"), 0)
         return params
 
 
@@ -412,7 +409,7 @@ class HandOptimizer:
                 w_extra = weights["cat"] * np.asarray(grad_c, dtype=float)
             else:
                 cat_grad_x = self._category_fd(sdf, proposal, x, category, cat_value)
-        flat, origin, shape = sdf._grid
+        flat, origin, shape = sdf.grid
         total, grad, values = objective(
             x, np.asarray(proposal.wrist, dtype=float), tree.ee_inv, tree.parents, tree.placements, tree.axes,
             tree.revolute, tree.joint_q, tree.sphere_joint, tree.sphere_local, self._radii, self._clearance,

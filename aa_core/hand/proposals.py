@@ -35,7 +35,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from aa_core.embodiment import build_block
+from aa_core.embodiment import build_block, check_bounds
 from aa_core.errors import ConfigError
 from aa_core.hand.kinematics import HandKinematics
 from aa_core.hand.optimizer import ContactTarget, HandProposal, relaxed_joints
@@ -84,13 +84,9 @@ class ProposalParams:
         return build_block(cls, block, where).check(where)
 
     def check(self, where: str = "proposals") -> "ProposalParams":
-        for name in ("samples", "candidates", "max_per_category", "approaches"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{where}.{name}: must be >= 1, got {getattr(self, name)}")
-        for name in ("nms_radius", "nms_angle", "footprint", "edge_radius", "rim_band", "finger_snap",
-                     "perimeter_band"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(self, name)}")
+        check_bounds(self, where, ("samples", "candidates", "max_per_category", "approaches"), 1)
+        check_bounds(self, where, ("nms_radius", "nms_angle", "footprint", "edge_radius", "rim_band", "finger_snap",
+                                   "perimeter_band"), 0, strict=True)
         if not 1 <= len(self.fingers) <= 3:
             raise ConfigError(f"{where}.fingers: one to three fingers, got {list(self.fingers)}")
         return self

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from aa_core.embodiment import build_block
+from aa_core.embodiment import build_block, check_bounds
 from aa_core.errors import ConfigError
 
 
@@ -33,17 +33,10 @@ class HandValidationParams:
         params = build_block(cls, block, where)
         if params.protocol != "floating_hand_lift":
             raise ConfigError(f"{where}.protocol: expected 'floating_hand_lift', got {params.protocol!r}")
-        if not params.time_step > 0:
-            raise ConfigError(f"{where}.time_step: must be > 0, got {params.time_step}")
-        for key in ("grasp_steps", "squeeze_steps", "lift_steps"):
-            if getattr(params, key) < 1:
-                raise ConfigError(f"{where}.{key}: must be >= 1, got {getattr(params, key)}")
-        for key in ("pregrasp_steps", "settle_steps", "hold_steps"):
-            if getattr(params, key) < 0:
-                raise ConfigError(f"{where}.{key}: must be >= 0, got {getattr(params, key)}")
-        for key in ("lift_height", "max_drop", "penetration_tol"):
-            if getattr(params, key) < 0:
-                raise ConfigError(f"{where}.{key}: must be >= 0, got {getattr(params, key)}")
+        check_bounds(params, where, ("time_step",), 0, strict=True)
+        check_bounds(params, where, ("grasp_steps", "squeeze_steps", "lift_steps"), 1)
+        check_bounds(params, where, ("pregrasp_steps", "settle_steps", "hold_steps", "lift_height", "max_drop",
+                                     "penetration_tol"), 0)
         return params
 
 
@@ -59,8 +52,6 @@ class RobustnessParams:
     @classmethod
     def from_block(cls, block: dict, where: str = "robustness") -> "RobustnessParams":
         params = build_block(cls, block, where)
-        if params.gravity_directions < 1 or params.gravity_steps < 1:
-            raise ConfigError(f"{where}: gravity_directions and gravity_steps must be >= 1")
-        if not params.gravity_scale > 0 or not params.slip_tol > 0:
-            raise ConfigError(f"{where}: gravity_scale and slip_tol must be > 0")
+        check_bounds(params, where, ("gravity_directions", "gravity_steps"), 1)
+        check_bounds(params, where, ("gravity_scale", "slip_tol"), 0, strict=True)
         return params

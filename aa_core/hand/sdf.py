@@ -94,7 +94,7 @@ class ObjectSdf:
         return np.stack([self.origin, self.origin + self.resolution * (np.array(self.shape) - 1)])
 
     @functools.cached_property
-    def _grid(self):
+    def grid(self):
         """(flat values, origin, shape) as the compiled lookup takes them."""
         return (np.ascontiguousarray(self.values, dtype=float).reshape(-1),
                 np.asarray(self.origin, dtype=float), np.array(self.shape, dtype=np.int64))
@@ -123,7 +123,7 @@ class ObjectSdf:
         p = np.asarray(points, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ConfigError(f"points must be (n, 3), got shape {p.shape}")
-        flat, origin, shape = self._grid
+        flat, origin, shape = self.grid
         return sdf_evaluate(np.ascontiguousarray(p), flat, origin, float(self.resolution), shape)
 
 
