@@ -38,9 +38,18 @@ HOUSEHOLD = ("bottle", "bread", "can", "cereal", "lemon", "milk")
 LARGE_LONGEST, LARGE_MIDDLE = 0.15, 0.08
 
 
+def two_hand_sized(path: str) -> bool:
+    """Whether the asset at ``path`` is large enough for two hands (LARGE_LONGEST, LARGE_MIDDLE)."""
+    from aa_core.assets.loading import load_asset
+
+    parts = load_asset(str(path)).collision_parts
+    v = np.concatenate([np.asarray(p.vertices, dtype=float) for p in parts])
+    side = np.sort(np.ptp(v, axis=0))
+    return bool(side[2] >= LARGE_LONGEST and side[1] >= LARGE_MIDDLE)
+
+
 def large_random_urdfs(count: int, scan: int = 1000) -> list:
     """The first ``count`` random_urdfs (of the first ``scan``) large enough for two hands."""
-    from aa_core.assets.loading import load_asset
     from aa_core.errors import AnnotateError
 
     data = pathlib.Path(pybullet_data.getDataPath()) / "random_urdfs"
@@ -50,14 +59,32 @@ def large_random_urdfs(count: int, scan: int = 1000) -> list:
             break
         path = data / f"{i:03d}" / f"{i:03d}.urdf"
         try:
-            parts = load_asset(str(path)).collision_parts
+            if two_hand_sized(str(path)):
+                out.append(str(path))
         except (AnnotateError, OSError):
             continue   # the suite's known bad inputs (NaN vertices) are not large objects
-        v = np.concatenate([np.asarray(p.vertices, dtype=float) for p in parts])
-        side = np.sort(np.ptp(v, axis=0))
-        if side[2] >= LARGE_LONGEST and side[1] >= LARGE_MIDDLE:
-            out.append(str(path))
     return out
+
+
+def large_ready(pairs, assets) -> tuple:
+    """Per skill, (ready, pairs) over the assets large enough for two hands; the line that says so."""
+    from aa_core.banks.metrics import skill_rows
+    from aa_core.errors import AnnotateError
+
+    def sized(path):
+        try:
+            return two_hand_sized(path)
+        except (AnnotateError, OSError):
+            return False
+
+    large = {a for a in assets if sized(a)}
+    rows = skill_rows([p for p in pairs if p.asset in large])
+    figures = {k: (r.ready_pairs, r.pairs) for k, r in rows.items()}
+    if not figures:
+        return figures, []
+    return figures, [f"Ready on the {len(large)} assets large enough for two hands (longest side >= "
+                     f"{LARGE_LONGEST} m, middle side >= {LARGE_MIDDLE} m): " + ", ".join(
+                         f"{k} {100 * a / b:.1f}% ({a} of {b})" for k, (a, b) in figures.items())]
 
 
 def suite(random_count: int, everyday: bool, household: bool = False, large: int = 0) -> list:
@@ -151,6 +178,7 @@ def cmd_bench(args) -> int:
         f"{'skill':<9} {'Pass % (paper)':>15} {'Ready % (paper)':>16} {'Ann/min (paper)':>16} "
         f"{'Acc/Ready (paper)':>18} {'clusters (paper)':>17}",
     ]
+    large, large_lines = large_ready(pairs, assets)
     for skill, r in rows.items():
         pp = skills.REGISTRY[skill].paper if skill in skills.REGISTRY else None
         ref = (lambda x: f"({x:g})" if x is not None else "")
@@ -160,7 +188,7 @@ def cmd_bench(args) -> int:
             f"{ref(pp and pp.ready_rate):>8} {r.ann_per_min:>7.0f} {ref(pp and pp.ann_per_min):>8} "
             f"{r.accept_per_ready:>9.0f} {ref(pp and pp.accept_per_ready):>8} "
             f"{clusters:>8} {ref(pp and pp.clusters):>8}")
-    lines += [
+    lines += large_lines + [
         "",
         f"PyBullet bound: {bound['steps_per_second']:.0f} steps/s ({bound['skill']} world holding its reference "
         f"object, one core, "
@@ -178,6 +206,7 @@ def cmd_bench(args) -> int:
         pathlib.Path(args.json_out).write_text(json.dumps(
             {"assets": len(assets), "wall_time": wall, "bound": bound, "throughput": ours,
              "skills": {k: v.__dict__ for k, v in rows.items()}, "failures": failures,
+             "two_hand_sized_ready": large,
              "rollouts": rollout_json, "reports": reports}, indent=1, default=str))
     return 0
 

@@ -1,4 +1,4 @@
-"""Two-hand dexterous grasps: side-hold proposals, pairing of edge proposals, and the pairing rules.
+"""Two-hand dexterous grasps: side-hold proposals, pairing of single-hand proposals, and the pairing rules.
 
 A bimanual grasp is a left hand and a right hand (mirror images, each with its
 own :class:`~aa_core.hand.kinematics.HandKinematics`) on opposite sides of one
@@ -19,10 +19,13 @@ Proposals (the paper's categories, :data:`aa_core.hand.proposals.CATEGORIES`):
   outside, the palms face each other through the object, and both hands' fingers
   point the same way along the sides, horizontally or tilted by one of
   ``finger_tilts`` about the palm normal.
-- **1 and 2, edge holds** (:func:`edge_pairs`): each hand's own single-hand
+- **1 and 2, edge holds** (:func:`held_pairs`): each hand's own single-hand
   proposals of that category (:func:`aa_core.hand.proposals.propose`), paired
   across opposite edges: on opposite sides of the vertical axis through the
   centre of mass, outward directions opposite, at similar heights.
+- **4, convex holds** (:func:`held_pairs`): each hand's own convex holds,
+  paired at two places of a long object with the centre of mass between them
+  (a slab, a bar, a hammer held at head and handle).
 
 Left and right are named from the hands' point of view: the pair's front is the
 horizontal mean of the two hands' finger directions, and the left hand must lie
@@ -57,7 +60,9 @@ from aa_core.hand.optimizer import ContactTarget, HandProposal, relaxed_joints
 from aa_core.hand.proposals import CATEGORIES, CategoryProposal, ProposalParams, _partner, _subset
 
 SIDE_HOLD = 3
-EDGE_CATEGORIES = (1, 2)
+CONVEX_HOLD = 4
+# the single-hand categories whose proposals pair into two-hand ones (held_pairs)
+PAIRED_CATEGORIES = (1, 2, CONVEX_HOLD)
 SIDES = ("left", "right")
 REASONS = ("hands_overlap", "wrists_too_close", "inconsistent_side_directions", "hands_crossed",
            "combined_penetration")
@@ -83,6 +88,9 @@ PLACE_RESERVE = 2
 # one whose normal is within acos(WRAP_COS) of the palm's
 FINGER_REACH = 0.03
 WRAP_COS = 0.5
+# convex holds pair when the centre of mass lies at most this times their distance off the line
+# between them: gravity turns the object about that line, and only the grips' torsion resists it
+MAX_LEVER = 0.5
 # m a side hold's thumb spheres stay off the sampled surface: its links reach
 # millimetres beyond the spheres, and the samples lie up to a spacing apart
 THUMB_MARGIN = 0.01
@@ -562,7 +570,7 @@ def _spread(groups, radius: float, limit: int) -> Tuple[HandPair, ...]:
     return tuple(r[2] for r in ranked[:limit])
 
 
-# -- categories 1 and 2: edge holds paired across opposite edges ------------------------------------
+# -- categories 1, 2 and 4: single-hand holds paired ----------------------------------------------
 
 
 def _edge_site(prop: HandProposal, com: np.ndarray):
@@ -580,40 +588,78 @@ def _edge_site(prop: HandProposal, com: np.ndarray):
     return site, radial, unit[np.argmax(unit @ radial)]
 
 
-def edge_pairs(left: Sequence[CategoryProposal], right: Sequence[CategoryProposal], kin_left: HandKinematics,
+def _edge_rule(a: HandProposal, b: HandProposal, com: np.ndarray, pairing: PairingParams):
+    """(score bonus, measures) of two edge holds across opposite edges, or None (:func:`held_pairs`)."""
+    sa, sb = _edge_site(a, com), _edge_site(b, com)
+    if sa is None or sb is None:
+        return None
+    (ca, ra, oa), (cb, rb, ob) = sa, sb
+    span = float(np.linalg.norm((cb - ca) * [1.0, 1.0, 0.0]))
+    gap = abs(float(ca[2] - cb[2]))
+    if (ra @ rb > -pairing.opposite_cos or oa @ ob > -pairing.opposite_cos or gap > pairing.height_tol
+            or not pairing.min_span <= span <= pairing.max_span):
+        return None
+    return -float(ra @ rb) - float(oa @ ob), (("span", span), ("height_gap", gap))
+
+
+def _hold_rule(a: HandProposal, b: HandProposal, com: np.ndarray, pairing: PairingParams):
+    """(score bonus, measures) of two convex holds with the centre of mass between them, or None."""
+    ca, cb = (np.mean([t.point for t in p.targets], axis=0) for p in (a, b))
+    d = cb - ca
+    span = float(np.linalg.norm(d))
+    if not pairing.min_span <= span <= pairing.max_span:
+        return None
+    # where the centre of mass falls along the line between the holds: 0.5 shares the weight evenly
+    share = float((com - ca) @ d) / span ** 2
+    if not 0.0 <= share <= 1.0:
+        return None
+    lever = float(np.linalg.norm(np.cross(com - ca, d))) / span
+    if lever > MAX_LEVER * span:
+        return None
+    return -2.0 * abs(share - 0.5) - lever / span, (("span", span), ("height_gap", abs(float(d[2]))), ("com_share", share),
+                                     ("com_lever", lever))
+
+
+PAIR_RULES = {1: _edge_rule, 2: _edge_rule, CONVEX_HOLD: _hold_rule}
+
+
+def held_pairs(left: Sequence[CategoryProposal], right: Sequence[CategoryProposal], kin_left: HandKinematics,
                kin_right: HandKinematics, center_of_mass, pairing: PairingParams, nms_radius: float,
                ) -> Tuple[HandPair, ...]:
-    """Pairs of a left-hand and a right-hand proposal of the same edge category across opposite edges.
+    """Pairs of a left-hand and a right-hand proposal of the same category, by that category's rule.
 
     ``left`` and ``right`` come from :func:`~aa_core.hand.proposals.propose`
-    with each hand's kinematics. Two proposals pair when their contact
+    with each hand's kinematics. Edge holds (1, 2) pair when their contact
     centroids lie on opposite sides of the vertical axis through the centre of
     mass and their outward edge directions are opposite (both dot products at
     most ``-opposite_cos``), at heights within ``height_tol``, between
-    ``min_span`` and ``max_span`` apart, and pass :func:`pair_rejection`. Per
-    category at most ``max_pairs``, spread by NMS on both centroids.
+    ``min_span`` and ``max_span`` apart horizontally. Convex holds (4) pair
+    when their contact centroids lie between ``min_span`` and ``max_span``
+    apart with the centre of mass between them along the line joining them
+    (``com_share`` in [0, 1], best at 0.5) and near it (``com_lever`` at most
+    :data:`MAX_LEVER` times their distance): two hands at the two ends of a
+    long object. Every pair also passes :func:`pair_rejection`. Per category at
+    most ``max_pairs``, spread by NMS on both centroids.
     """
     com = np.asarray(center_of_mass, float)
-    sites_l = [(p, _edge_site(p.proposal, com), hand_axes(kin_left, p.proposal.wrist, p.proposal.q)) for p in left]
-    sites_r = [(p, _edge_site(p.proposal, com), hand_axes(kin_right, p.proposal.wrist, p.proposal.q)) for p in right]
+    axes_l = [hand_axes(kin_left, p.proposal.wrist, p.proposal.q) for p in left]
+    axes_r = [hand_axes(kin_right, p.proposal.wrist, p.proposal.q) for p in right]
     groups: Dict[Tuple[int, int], list] = {}
-    for (a, sa, xa), (b, sb, xb) in itertools.product(sites_l, sites_r):
-        if a.category != b.category or a.category not in EDGE_CATEGORIES or sa is None or sb is None:
+    for (a, xa), (b, xb) in itertools.product(zip(left, axes_l), zip(right, axes_r)):
+        rule = PAIR_RULES.get(a.category)
+        if a.category != b.category or rule is None:
             continue
-        (ca, ra, oa), (cb, rb, ob) = sa, sb
-        span = float(np.linalg.norm((cb - ca) * [1.0, 1.0, 0.0]))
-        gap = abs(float(ca[2] - cb[2]))
-        if (ra @ rb > -pairing.opposite_cos or oa @ ob > -pairing.opposite_cos or gap > pairing.height_tol
-                or not pairing.min_span <= span <= pairing.max_span):
+        found = rule(a.proposal, b.proposal, com, pairing)
+        if found is None:
             continue
         m = pair_measures(xa, xb)
         if pair_rejection(m, pairing, a.category):
             continue
-        score = 0.5 * (a.score + b.score) - float(ra @ rb) - float(oa @ ob)
+        score = 0.5 * (a.score + b.score) + found[0]
+        sites = [np.mean([t.point for t in p.targets], axis=0) for p in (a.proposal, b.proposal)]
         groups.setdefault((a.category, 0), []).append(
-            (score, np.concatenate([ca, cb]),
-             HandPair(a.category, a.proposal, b.proposal, float(score),
-                      m.values() + (("span", span), ("height_gap", gap)))))
+            (score, np.concatenate(sites), HandPair(a.category, a.proposal, b.proposal, float(score),
+                                                   m.values() + found[1])))
     out: List[HandPair] = []
     for key in sorted(groups):
         out.extend(_spread({key: groups[key]}, nms_radius, pairing.max_pairs))

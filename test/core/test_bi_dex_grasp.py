@@ -10,13 +10,14 @@ import trimesh
 
 from aa_core.embodiment import load_embodiment
 from aa_core.errors import ConfigError
-from aa_core.hand.bimanual import (MIN_LATERAL, REASONS, SIDE_HOLD, HandAxes, PairingParams, hand_axes, handedness,
-                                   pair_measures, pair_rejection, side_holds)
+from aa_core.hand.bimanual import (CONVEX_HOLD, MIN_LATERAL, PAIR_RULES, REASONS, SIDE_HOLD, HandAxes, PairingParams,
+                                   hand_axes, handedness, held_pairs, pair_measures, pair_rejection, side_holds)
 from aa_core.hand.bimanual_validation import FAILURES, BimanualHandWorld
 from aa_core.hand.optimizer import HandOptimizer
-from aa_core.hand.proposals import sample_surface
+from aa_core.hand.proposals import CATEGORIES, propose, sample_surface
 from aa_core.hand.sdf import object_sdf
 from aa_core.schema import STAGE_GENERATED, STAGE_IK_FEASIBLE, STAGE_PHYSICS_VALIDATED, Asset, MeshData
+from aa_core.skills.bi_dex_grasp.generation import PAIR_RESERVE
 from aa_core.skills.bi_dex_grasp.skill import SKILL
 from aa_core.skills.dex_grasp.candidates import wrist_matrix
 from aa_core.skills.dex_grasp.hand_model import kinematics
@@ -247,6 +248,62 @@ def test_a_pair_with_one_hand_away_from_the_box_is_one_handed(optimized, world):
     assert (v.failure_reason, v.hand) == ("one_hand_off_object", "right") and v.steps > 0
 
 
+# --------------------------------------------------------------------------- convex holds, paired
+
+# a board standing on its long edge: 3 cm thick, too thin for palms on its broad faces to be two hands
+SLAB = (0.30, 0.03, 0.10)
+
+
+@pytest.fixture(scope="module")
+def slab_pairs(view, kins):
+    slab = make_box(SLAB, mass=0.3, name="slab30x3x10")
+    points, normals = sample_surface(slab.surface, 4000, np.random.default_rng(1))
+    wide = dataclasses.replace(view.proposals, max_per_category=PAIR_RESERVE * view.pairing.max_pairs)
+    left, right = (propose(kin, points, normals, 2, wide, categories=(CONVEX_HOLD,)) for kin in kins)
+    return slab, left, right, held_pairs(left, right, *kins, slab.center_of_mass, view.pairing,
+                                         view.proposals.nms_radius)
+
+
+def test_convex_holds_pair_at_the_two_ends_of_a_long_object(view, kins, slab_pairs):
+    slab, left, right, pairs = slab_pairs
+    assert left and right and 0 < len(pairs) <= view.pairing.max_pairs
+    com = np.array(slab.center_of_mass)
+    for pair in pairs:
+        values = dict(pair.measures)
+        assert pair.category == CONVEX_HOLD and pair.name == "convex_hold"
+        sites = [np.mean([t.point for t in prop.targets], axis=0) for prop in (pair.left, pair.right)]
+        # the centre of mass between the hands, and the left hand on the left of the right one
+        assert 0.0 <= values["com_share"] <= 1.0 and (sites[0][0] - com[0]) * (sites[1][0] - com[0]) < 0
+        assert values["lateral"] >= MIN_LATERAL and values["wrist_separation"] >= view.pairing.min_wrist_separation
+        m = pair_measures(*(hand_axes(kin, prop.wrist, prop.q) for kin, prop in zip(kins, (pair.left, pair.right))))
+        assert pair_rejection(m, view.pairing, CONVEX_HOLD) == "" and m.box_overlap <= 0.0
+    # the same two holds with the centre of mass beyond one of them do not pair
+    pair = pairs[0]
+    beyond = np.mean([t.point for t in pair.right.targets], axis=0) * [2.0, 1.0, 1.0]
+    assert PAIR_RULES[CONVEX_HOLD](pair.left, pair.right, com, view.pairing) is not None
+    assert PAIR_RULES[CONVEX_HOLD](pair.left, pair.right, beyond, view.pairing) is None
+
+
+def test_a_paired_convex_hold_lifts_the_slab_with_both_hands(view, kins, slab_pairs):
+    slab, _, _, pairs = slab_pairs
+    sdf = object_sdf(slab, view.sdf)
+    w = BimanualHandWorld(*kins, view.validation, LOG)
+    try:
+        w.set_object(slab)
+        verdicts = []
+        for pair in pairs[:6]:
+            grasps = [HandOptimizer(kin, view.optimization).optimize(sdf, prop)
+                      for kin, prop in zip(kins, (pair.left, pair.right))]
+            verdicts.append(w.validate(*grasps, sdf=sdf))
+            if verdicts[-1].passed:
+                break
+    finally:
+        w.close()
+    v = verdicts[-1]
+    assert v.passed, [x.failure_reason for x in verdicts]
+    assert v.drop <= view.validation.max_drop and {s.split("/")[0] for s in v.contact_links} == {"left", "right"}
+
+
 # --------------------------------------------------------------------------- the skill
 
 @pytest.fixture(scope="module")
@@ -269,7 +326,8 @@ def test_the_skill_writes_two_hand_candidates(view, box, stages):
     assert generated[0].candidate_id == f"{box.asset_id[:8]}-bi_dex_grasp-00000"
     for c in generated + optimized:
         params = c.params
-        assert c.skill == "bi_dex_grasp" and c.sub_skill == c.diversity.contact_mode == "bimanual_side_hold"
+        values = dict(params.values)
+        assert c.skill == "bi_dex_grasp" and c.sub_skill == c.diversity.contact_mode == CATEGORIES[values["category"]]
         assert c.target.kind == "hand_contacts" and c.anchor_id == f"{box.asset_id}/part_0"
         assert params.end_effectors == EES and len(params.ee_poses) == 2 and len(params.directions) == 2
         assert len(params.joint_positions) == len(params.joint_names) == 32
@@ -277,10 +335,9 @@ def test_the_skill_writes_two_hand_candidates(view, box, stages):
         assert len(params.contacts) == len(params.contact_spheres) == len(params.contact_links) == \
             len(c.target.points) == len(c.target.normals)
         assert all(s.split("/")[0] in EES for s in params.contact_spheres + params.contact_links)
-        values = dict(params.values)
-        assert values["category"] == SIDE_HOLD and values["wrist_separation"] >= view.pairing.min_wrist_separation
-        # the left wrist is on the left side of the box (x < 0 or x > 0 by the fingers' way)
-        assert np.linalg.norm(np.subtract(params.ee_poses[0].position, params.ee_poses[1].position)) > 0.2
+        assert values["wrist_separation"] >= view.pairing.min_wrist_separation
+        assert np.linalg.norm(np.subtract(params.ee_poses[0].position, params.ee_poses[1].position)) == \
+            pytest.approx(values["wrist_separation"])
     assert all(c.stage == STAGE_GENERATED and not c.trajectory for c in generated)
     feasible = [c for c in optimized if c.stage >= STAGE_IK_FEASIBLE]
     assert feasible

@@ -147,3 +147,17 @@ def test_the_large_suite_holds_only_objects_large_enough_for_two_hands():
         v = np.concatenate([p.vertices for p in load_asset(path).collision_parts])
         side = np.sort(np.ptp(v, axis=0))
         assert (path in large) == (side[2] >= LARGE_LONGEST and side[1] >= LARGE_MIDDLE), (path, side)
+
+
+def test_the_bench_counts_ready_over_the_assets_large_enough_for_two_hands():
+    from aa_cli.bench import large_ready, large_random_urdfs
+    from aa_core.banks.metrics import PairFigures
+
+    large = large_random_urdfs(2, scan=30)
+    small = str(pathlib.Path(DATA) / "cube_small.urdf")
+    missing = str(pathlib.Path(DATA) / "no_such.urdf")   # a failed asset is no large one
+    pairs = [PairFigures(large[0], "bi_dex_grasp", True, retained=3), PairFigures(large[1], "bi_dex_grasp", True),
+             PairFigures(small, "bi_dex_grasp", True, retained=5), PairFigures(missing, "bi_dex_grasp", False)]
+    figures, lines = large_ready(pairs, [p.asset for p in pairs])
+    assert figures == {"bi_dex_grasp": (1, 2)} and "2 assets large enough" in lines[0] and "50.0%" in lines[0]
+    assert large_ready(pairs[2:], [small, missing]) == ({}, [])

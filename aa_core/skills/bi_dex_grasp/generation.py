@@ -8,9 +8,10 @@ contact target finds a sample within ``finger_snap`` (at least
 ``proposals.samples`` and at most :data:`MAX_SAMPLE_FACTOR` times that).
 
 Pairs (:mod:`aa_core.hand.bimanual`): side holds (category 3), and each built
-edge category (1, 2) proposed for each hand and paired across opposite edges,
-each hand with :data:`EDGE_RESERVE` times ``pairing.max_pairs`` proposals to
-pair from. A pair takes the anchor (and its affordance) of the point nearest
+single-hand category that pairs (edge holds 1 and 2 across opposite edges,
+convex holds 4 at two places with the centre of mass between them) proposed
+for each hand, each hand with :data:`PAIR_RESERVE` times ``pairing.max_pairs``
+proposals to pair from. A pair takes the anchor (and its affordance) of the point nearest
 its left hand's contact targets; the budget is shared out across anchors.
 
 The candidate format is :mod:`aa_core.skills.dex_grasp.candidates`' with two
@@ -30,7 +31,7 @@ from scipy.spatial import cKDTree
 from aa_core.assets.convex_solid import ConvexSolid
 from aa_core.assets.sampling import sample_solid_surface
 from aa_core.grounding.anchoring import AnchorsLike, as_anchor_labels, share_budget
-from aa_core.hand.bimanual import EDGE_CATEGORIES, HandPair, edge_pairs, side_holds
+from aa_core.hand.bimanual import PAIRED_CATEGORIES, HandPair, held_pairs, side_holds
 from aa_core.hand.proposals import BUILT, propose
 from aa_core.schema import Asset, Candidate, Diversity, STAGE_GENERATED
 from aa_core.skills.bi_dex_grasp.config import SKILL, BiDexGraspView
@@ -39,7 +40,9 @@ from aa_core.skills.dex_grasp.hand_model import kinematics
 
 _LOG = logging.getLogger(__name__)
 MAX_SAMPLE_FACTOR = 4
-EDGE_RESERVE = 2
+# most pairs of two single-hand proposals fail the rules (two hands on a 15 cm object mostly
+# overlap), so each hand proposes this many times the pairs kept
+PAIR_RESERVE = 6
 
 
 def surface_samples(asset: Asset, view: BiDexGraspView, rng: np.random.Generator,
@@ -56,17 +59,17 @@ def surface_samples(asset: Asset, view: BiDexGraspView, rng: np.random.Generator
 
 def propose_pairs(asset: Asset, view: BiDexGraspView, points: np.ndarray, normals: np.ndarray,
                   rng: np.random.Generator) -> List[HandPair]:
-    """Side holds and paired edge holds of the built categories (module docstring)."""
+    """Side holds and paired single-hand holds of the built categories (module docstring)."""
     kins = tuple(kinematics(h) for h in view.hands)
     com = asset.center_of_mass
     pairs = list(side_holds(*kins, points, normals, com, int(rng.integers(2 ** 31)), view.proposals, view.pairing))
-    edges = tuple(c for c in EDGE_CATEGORIES if c in BUILT)
-    if edges:
+    held = tuple(c for c in PAIRED_CATEGORIES if c in BUILT)
+    if held:
         wide = dataclasses.replace(view.proposals, max_per_category=max(
-            view.proposals.max_per_category, EDGE_RESERVE * view.pairing.max_pairs))
+            view.proposals.max_per_category, PAIR_RESERVE * view.pairing.max_pairs))
         seed = int(rng.integers(2 ** 31))
-        left, right = (propose(kin, points, normals, seed, wide, categories=edges) for kin in kins)
-        pairs += edge_pairs(left, right, *kins, com, view.pairing, view.proposals.nms_radius)
+        left, right = (propose(kin, points, normals, seed, wide, categories=held) for kin in kins)
+        pairs += held_pairs(left, right, *kins, com, view.pairing, view.proposals.nms_radius)
     return pairs
 
 
