@@ -57,6 +57,7 @@ class CoordinatorConfig:
     max_concurrent: int
     max_queued: int
     service_timeout: float
+    worker_wait: float
     output_dir: pathlib.Path
 
 
@@ -81,7 +82,7 @@ class CandidateNode(AANode):
         # under a minute on one core) stay far inside service_timeout's 600 s. Stragglers are
         # judged against batches of their own skill, so a slow hand is no straggler next to a gripper.
         self._validators, self._optimizers = (
-            WorkerPool(self, self._group, kind, discovery_timeout=self.cfg.service_timeout,
+            WorkerPool(self, self._group, kind, discovery_timeout=self.cfg.worker_wait,
                        call_timeout=self.cfg.service_timeout) for kind in (VALIDATORS, OPTIMIZERS))
         self._bank_pub = self.create_publisher(CandidateBank, qos.BANK_TOPIC, qos.BANK_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, qos.MARKER_TOPIC, qos.MARKER_QOS)
@@ -111,11 +112,14 @@ class CandidateNode(AANode):
                          "requests waiting for a slot; beyond that a request is answered busy"),
             service_timeout=p("service_timeout", 600.0,
                               "s to wait for a stage, or for one batch of an optimizer or validator"),
+            worker_wait=p("worker_wait", 60.0,
+                          "s a request waits for a validator or optimizer to appear on the ROS graph"),
             output_dir=pathlib.Path(p("output_dir", "annotations", "bags are written under this folder")),
         )
-        if min(cfg.candidate_budget, cfg.validator_batch, cfg.service_timeout, cfg.max_concurrent) <= 0:
-            raise ConfigError("candidate_budget, validator_batch, max_concurrent_requests and "
-                              "service_timeout must be > 0")
+        if min(cfg.candidate_budget, cfg.validator_batch, cfg.service_timeout, cfg.worker_wait,
+               cfg.max_concurrent) <= 0:
+            raise ConfigError("candidate_budget, validator_batch, max_concurrent_requests, service_timeout and "
+                              "worker_wait must be > 0")
         if cfg.max_queued < 0:
             raise ConfigError("max_queued_requests must be >= 0")
         return cfg

@@ -143,7 +143,8 @@ class WorkerPool:
                 if not workers and not inflight:
                     if time.monotonic() - waiting_since > self.discovery_timeout:
                         raise PoolError(
-                            f"no {word} on the ROS graph after {self.discovery_timeout:.0f} s")
+                            f"no {word} on the ROS graph after {self.discovery_timeout:.0f} s: start "
+                            f"some (aa up --{word}s N, or the launch file's {word}s:=N)")
                 else:
                     waiting_since = time.monotonic()
                 if pending:

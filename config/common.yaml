@@ -8,6 +8,7 @@
     max_concurrent_requests: 2             # annotations run at once, sharing the optimizer and validator pools
     max_queued_requests: 4                 # more wait for a slot; beyond that a request is answered "busy"
     service_timeout: 600.0                 # s, per stage call and per optimizer or validator batch
+    worker_wait: 60.0                      # s a request waits for a validator or optimizer to appear (a restart takes a few)
     output_dir: annotations                # bags go under this directory (relative: to the working dir)
     asset_roots: []                        # folders assets and bags may be read from; empty: any
                                            # readable path (`aa up` passes its --asset-root folders)

@@ -132,3 +132,18 @@ def test_optimization_is_sharded_and_a_vanished_optimizers_batch_re_dispatched(t
     # as a straggler
     assert wall < MIN_STRAGGLER_TIMEOUT
     assert seen == sorted(seen) and seen[-1] == len(generated)
+
+
+def test_a_pool_with_no_worker_on_the_graph_fails_with_what_to_start(mug):
+    """A graph started without optimizers: a dexterous request fails after the wait, saying what is missing."""
+    from aa_candidate_node.worker_pool import OPTIMIZERS, PoolError, WorkerPool
+    from aa_cli.graph import random_domain
+    from aa_ros.conversions import asset_msg
+
+    with spun_node(random_domain(), "aa_candidate_node") as node:
+        pool = WorkerPool(node, None, OPTIMIZERS, discovery_timeout=1.0, call_timeout=10.0)
+        t0 = time.monotonic()
+        with pytest.raises(PoolError, match=r"no optimizer on the ROS graph after 1 s: start some "
+                                            r"\(aa up --optimizers N, or the launch file's optimizers:=N\)"):
+            pool.run(asset_msg(mug), "allegro_right", [object()] * 3, 2, lambda *_: None, lambda: False)
+        assert 1.0 <= time.monotonic() - t0 < 10.0
