@@ -67,7 +67,8 @@ def large_random_urdfs(count: int, scan: int = 1000) -> list:
 
 
 def large_ready(pairs, assets) -> tuple:
-    """Per skill, (ready, pairs) over the assets large enough for two hands; the line that says so."""
+    """Per two-handed skill, (ready, pairs) over the assets large enough for two hands; the line that says so."""
+    from aa_core import skills
     from aa_core.banks.metrics import skill_rows
     from aa_core.errors import AnnotateError
 
@@ -78,7 +79,8 @@ def large_ready(pairs, assets) -> tuple:
             return False
 
     large = {a for a in assets if sized(a)}
-    rows = skill_rows([p for p in pairs if p.asset in large])
+    two = {name for name, skill in skills.REGISTRY.items() if skill.end_effectors == 2}
+    rows = skill_rows([p for p in pairs if p.asset in large and p.skill in two])
     figures = {k: (r.ready_pairs, r.pairs) for k, r in rows.items()}
     if not figures:
         return figures, []

@@ -180,7 +180,7 @@
           gravity_steps: 60                    # steps per direction
           slip_tol: 0.02                       # m the object may move in the hand frame
         augmentation:                          # jittered copies of validated grasps, optimized and validated again
-          max_parents: 30                      # best validated grasps per asset that get augmented (0: off)
+          max_parents: 60                      # best validated grasps per asset that get augmented (0: off)
           per_parent: 4                        # jittered starts each
           position_sigma: 0.005                # m, wrist position jitter (per axis)
           rotation_sigma: 0.1                  # rad, wrist rotation jitter (per rotation-vector axis)

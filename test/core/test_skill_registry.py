@@ -161,3 +161,5 @@ def test_the_bench_counts_ready_over_the_assets_large_enough_for_two_hands():
     figures, lines = large_ready(pairs, [p.asset for p in pairs])
     assert figures == {"bi_dex_grasp": (1, 2)} and "2 assets large enough" in lines[0] and "50.0%" in lines[0]
     assert large_ready(pairs[2:], [small, missing]) == ({}, [])
+    # a one-hand skill has no such line
+    assert large_ready([PairFigures(large[0], "dex_grasp", True, retained=3)], large) == ({}, [])
