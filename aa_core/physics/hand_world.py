@@ -507,9 +507,9 @@ class FloatingHand:
         for j, f, ratio, offset in self._mimics:
             p.resetJointState(self.body, j, ratio * q[f] + offset, 0.0, physicsClientId=self.cid)
 
-    def move_target(self, pos, quat) -> None:
+    def move_target(self, pos, quat, max_force: float = HAND_CONSTRAINT_FORCE) -> None:
         p.changeConstraint(self.constraint, jointChildPivot=list(pos), jointChildFrameOrientation=list(quat),
-                           maxForce=HAND_CONSTRAINT_FORCE, physicsClientId=self.cid)
+                           maxForce=max_force, physicsClientId=self.cid)
 
     def drive_fingers(self, target: float, max_velocity: float, force: Optional[float] = None) -> None:
         """Drive every finger towards opening ``target`` (m) at most ``max_velocity`` (m/s), pressing ``force`` (N).

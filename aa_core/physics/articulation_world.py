@@ -1,0 +1,219 @@
+"""A floating parallel-jaw gripper opening and closing the parts of an articulated URDF in PyBullet.
+
+The articulated body is loaded from its URDF with a fixed base at the asset
+frame. Its links get mass properties from their collision geometry at
+:attr:`ArticulationProtocol.density` (generated furniture often carries a
+placeholder mass and a unit inertia, which would make a door weigh like a
+flywheel), and each movable joint is free but not frictionless: a velocity
+motor at zero target with ``joint_friction`` as its force stands in for
+Coulomb friction, and PyBullet's joint damping for viscous losses (a
+frictionless door swings on at a touch and passes any push).
+
+A trial (:meth:`ArticulationWorld.run`): the hand, fingers open, at
+``pregrasp_distance`` behind the contact pose; it approaches over
+``approach_steps``, closes its fingers over ``close_steps`` (or, for a push,
+keeps them closed from the start), then its carrier follows the waypoints
+over ``motion_steps`` with at most ``pull_force`` newtons, and the world
+settles for ``settle_steps``. Gravity is on throughout; the gripper's carrier
+holds it up. It passes when the joint moved at least ``pass_fraction`` of the
+commanded change in the commanded direction and, for a grasp, the fingers
+still touch a moving link.
+"""
+from __future__ import annotations
+
+import logging
+import pathlib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+import pybullet as p
+import trimesh
+
+from aa_core.assets.articulation import Articulation, JointModel
+from aa_core.assets.loading import referenced_path
+from aa_core.embodiment import Embodiment
+from aa_core.errors import SimulationError
+from aa_core.physics.hand_world import GRAVITY, HandWorld, convex_inertia
+from aa_core.se3 import matrix_to_quat
+
+PARK = (0.0, 0.0, -5.0)
+# a joint held by a motor this strong does not move under a hand
+LOCK_FORCE = 1.0e5
+# m the hand may start inside the articulated body
+PENETRATION_TOL = 0.005
+FAILURES = ("penetration_at_start", "contact_lost", "not_opened")
+
+
+@dataclass(frozen=True)
+class ArticulationProtocol:
+    """Numbers of an articulation trial; lengths in m, forces in N (N m for revolute friction)."""
+
+    density: float = 600.0
+    joint_friction: float = 0.3
+    joint_damping: float = 0.5
+    pregrasp_distance: float = 0.10
+    approach_steps: int = 80
+    close_steps: int = 40
+    motion_steps: int = 160
+    settle_steps: int = 30
+    pull_force: float = 150.0
+    pass_fraction: float = 0.95
+
+
+@dataclass(frozen=True)
+class ArticulationVerdict:
+    passed: bool
+    failure_reason: str
+    q_final: float
+    progress: float         # (q_T - q0) / (q* - q0): 1 reached the target, < 0 went the other way
+    contact_kept: bool
+    steps: int
+
+
+def inertial_urdf(art: Articulation, density: float) -> str:
+    """The URDF of ``art`` with each link's ``<inertial>`` computed from its collision pieces at ``density``.
+
+    Mesh references become absolute paths, so the result loads from any folder.
+    """
+    source = pathlib.Path(art.path)
+    root = ET.parse(source).getroot()
+    for mesh in root.iter("mesh"):
+        mesh.set("filename", str(referenced_path(mesh.get("filename", ""), source).resolve()))
+    for link in root.findall("link"):
+        name = link.get("name")
+        pieces = [trimesh.Trimesh(piece.mesh.vertices, piece.mesh.faces, process=False).convex_hull
+                  for piece in art.pieces_of([name])]
+        old = link.find("inertial")
+        if old is not None:
+            link.remove(old)
+        if not pieces:
+            continue
+        world_to_link = np.linalg.inv(art.frames[name])
+        for pc in pieces:
+            pc.apply_transform(world_to_link)
+        volume = sum(max(float(pc.volume), 0.0) for pc in pieces)
+        mass = max(density * volume, 1e-3)
+        com = (sum(pc.volume * np.asarray(pc.center_mass) for pc in pieces) / volume if volume > 1e-12
+               else np.mean(np.vstack([pc.vertices for pc in pieces]), axis=0))
+        moments, axes = convex_inertia(pieces, mass, com)
+        rpy = trimesh.transformations.euler_from_matrix(axes, "sxyz")
+        inertial = ET.SubElement(link, "inertial")
+        ET.SubElement(inertial, "origin", xyz=" ".join(map(repr, map(float, com))),
+                      rpy=" ".join(map(repr, map(float, rpy))))
+        ET.SubElement(inertial, "mass", value=repr(float(mass)))
+        ET.SubElement(inertial, "inertia", ixx=repr(float(moments[0])), iyy=repr(float(moments[1])),
+                      izz=repr(float(moments[2])), ixy="0", ixz="0", iyz="0")
+    return ET.tostring(root, encoding="unicode")
+
+
+class ArticulationWorld(HandWorld):
+    """One floating gripper of ``emb`` and one articulated body (:meth:`set_articulation`)."""
+
+    def __init__(self, emb: Embodiment, protocol: ArticulationProtocol, logger: logging.Logger):
+        super().__init__(emb, [PARK], logger)
+        self.protocol = protocol
+        self.hand = self.hands[0]
+        self.body, self.art = -1, None
+        self.joint_index: Dict[str, int] = {}
+
+    def set_articulation(self, art: Articulation) -> None:
+        """Load ``art`` (replacing the current one) with computed masses and joint friction."""
+        self.require_open()
+        cid = self.cid
+        if self.body >= 0:
+            p.removeBody(self.body, physicsClientId=cid)
+            self.body, self.art = -1, None
+        urdf = self._tmp / f"{pathlib.Path(art.path).stem}_inertial.urdf"
+        urdf.write_text(inertial_urdf(art, self.protocol.density))
+        body = p.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
+        if body < 0:
+            raise SimulationError(f"PyBullet could not load {art.path}")
+        self.body, self.art = body, art
+        self.joint_index = {p.getJointInfo(body, i, physicsClientId=cid)[1].decode(): i
+                            for i in range(p.getNumJoints(body, physicsClientId=cid))}
+        for link in [-1, *self.joint_index.values()]:
+            p.changeDynamics(body, link, lateralFriction=self._v.lateral_friction, physicsClientId=cid)
+        for j in art.joints:
+            p.changeDynamics(body, self.joint_index[j.name], jointDamping=self.protocol.joint_damping,
+                             physicsClientId=cid)
+        self.reset_joints()
+
+    def reset_joints(self, locked: Sequence[str] = ()) -> None:
+        """Every movable joint at its ``q0``, at rest, with friction; ``locked`` ones held fast."""
+        for j in self.art.joints:
+            i = self.joint_index[j.name]
+            p.resetJointState(self.body, i, j.q0, 0.0, physicsClientId=self.cid)
+            force = LOCK_FORCE if j.name in locked else self.protocol.joint_friction
+            p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
+                                    physicsClientId=self.cid)
+
+    def q(self, joint: str) -> float:
+        return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0])
+
+    def run(self, joint: JointModel, target: float, contact: np.ndarray, waypoints: Sequence[np.ndarray],
+            grasp: bool = True, locked: Sequence[str] = ()) -> ArticulationVerdict:
+        """One trial (module docstring): ``contact`` and ``waypoints`` are (4, 4) ee_link poses, asset frame.
+
+        ``target`` is the joint position the waypoints are meant to reach.
+        """
+        self.require_open()
+        if self.body < 0:
+            raise SimulationError("no articulated body loaded")
+        pr, g, hand = self.protocol, self._g, self.hand
+        self.reset_joints(locked)
+        self.set_step(GRAVITY)
+        approach = contact[:3, :3] @ np.asarray(g.approach_axis, float)
+        pre = contact.copy()
+        pre[:3, 3] -= pr.pregrasp_distance * approach
+        opening = self._v.finger_open
+        hand.place(pre[:3, 3], matrix_to_quat(pre[:3, :3]), opening if grasp else 0.0)
+        hand.move_target(pre[:3, 3], matrix_to_quat(pre[:3, :3]))
+        hand.drive_fingers(opening if grasp else 0.0, 1.0)
+        steps = 0
+        if hand.penetration(self.body) < -PENETRATION_TOL:
+            return self._verdict(joint, target, False, "penetration_at_start", False, steps)
+        for k in range(1, pr.approach_steps + 1):
+            s = k / pr.approach_steps
+            hand.move_target(pre[:3, 3] + s * (contact[:3, 3] - pre[:3, 3]), matrix_to_quat(contact[:3, :3]))
+            self.step()
+        steps += pr.approach_steps
+        if grasp:
+            # closed in half the closing steps, as the lift protocol's fingers close
+            hand.drive_fingers(0.0, opening / (0.5 * pr.close_steps * self._v.time_step))
+            for _ in range(pr.close_steps):
+                self.step()
+            steps += pr.close_steps
+        path = [contact, *waypoints]
+        for k in range(1, pr.motion_steps + 1):
+            x = k / pr.motion_steps * (len(path) - 1)
+            i = min(int(x), len(path) - 2)
+            s = x - i
+            a, b = path[i], path[i + 1]
+            pos = (1 - s) * a[:3, 3] + s * b[:3, 3]
+            quat = matrix_to_quat(b[:3, :3] if s > 0.5 else a[:3, :3])
+            hand.move_target(pos, quat, max_force=pr.pull_force)
+            self.step()
+        for _ in range(pr.settle_steps):
+            self.step()
+        steps += pr.motion_steps + pr.settle_steps
+        # a PyBullet link's index is that of the joint it is the child of
+        moving = {i for i in self.joint_index.values()
+                  if p.getJointInfo(self.body, i, physicsClientId=self.cid)[12].decode() in joint.moving}
+        kept = any(pt[4] in moving and pt[3] in hand.fingers
+                   for pt in p.getClosestPoints(hand.body, self.body, 0.002, physicsClientId=self.cid))
+        return self._verdict(joint, target, True, "", kept, steps, grasp)
+
+    def _verdict(self, joint, target, ran, reason, kept, steps, grasp=True) -> ArticulationVerdict:
+        q = self.q(joint.name)
+        wanted = target - joint.q0
+        progress = (q - joint.q0) / wanted if abs(wanted) > 1e-12 else 0.0
+        if ran and not reason:
+            if progress < self.protocol.pass_fraction:
+                reason = "not_opened"
+            elif grasp and not kept:
+                reason = "contact_lost"
+        self.hand.to_park(0.0)
+        return ArticulationVerdict(passed=not reason, failure_reason=reason, q_final=q, progress=float(progress),
+                                   contact_kept=bool(kept), steps=steps)
