@@ -274,7 +274,7 @@ class GraphSession:
         def spin():
             while not self._stop.is_set():
                 # a message wakes the wait at once; the timeout only bounds how long a request
-                # waits for the lock (0.01 s kept a core 8 % busy waking up on a long batch)
+                # waits for the lock (at 0.01 s the loop woke 100 times a second through a batch)
                 with lock:
                     self.executor.spin_once(timeout_sec=0.05)
                 time.sleep(0.0005)  # a waiting request gets the lock

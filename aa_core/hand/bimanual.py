@@ -616,8 +616,8 @@ def _hold_rule(a: HandProposal, b: HandProposal, com: np.ndarray, pairing: Pairi
     lever = float(np.linalg.norm(np.cross(com - ca, d))) / span
     if lever > MAX_LEVER * span:
         return None
-    return -2.0 * abs(share - 0.5) - lever / span, (("span", span), ("height_gap", abs(float(d[2]))), ("com_share", share),
-                                     ("com_lever", lever))
+    measures = (("span", span), ("height_gap", abs(float(d[2]))), ("com_share", share), ("com_lever", lever))
+    return -2.0 * abs(share - 0.5) - lever / span, measures
 
 
 PAIR_RULES = {1: _edge_rule, 2: _edge_rule, CONVEX_HOLD: _hold_rule}

@@ -25,7 +25,7 @@ import logging
 import pathlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Dict, Optional, Sequence
+from typing import Dict, Sequence
 
 import numpy as np
 import pybullet as p
@@ -48,7 +48,10 @@ FAILURES = ("penetration_at_start", "contact_lost", "not_opened")
 
 @dataclass(frozen=True)
 class ArticulationProtocol:
-    """Numbers of an articulation trial; lengths in m, forces in N (N m for revolute friction)."""
+    """Numbers of an articulation trial; lengths in m, forces in N (N m for revolute friction).
+
+    Starting values: once the articulation skill reads an embodiment block, every one comes from there.
+    """
 
     density: float = 600.0
     joint_friction: float = 0.3
