@@ -12,7 +12,9 @@ Each movable joint moves its child link and every link below it
 (:attr:`JointModel.moving`); a moving part's collision elements keep the
 names the file gives them, so a handle the asset names (``..._handle_...``, in
 a collision element's or a link's name) is known by name
-(:attr:`CollisionPiece.named_handle`).
+(:attr:`CollisionPiece.named_handle`); :func:`handle_pieces` finds handles
+from the geometry alone (what stands out of the part's front), so an
+annotation can say which way each was found.
 
 The geometry is read with :mod:`aa_core.assets.loading`'s URDF readers (the
 asset roots, file and triangle limits, missing meshes). What makes a joint
@@ -27,7 +29,7 @@ import logging
 import math
 import re
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -40,6 +42,8 @@ from aa_core.schema import MeshData
 MOVABLE = ("revolute", "prismatic")
 # limits closer than this (rad or m) are no range to move through
 MIN_RANGE = 1e-4
+# m a handle piece's middle may lie behind the front face it stands on (boards overlap, meshes are coarse)
+FRONT_TOL = 0.005
 # a collision element or link named with this word is a handle
 HANDLE_WORD = re.compile(r"(^|[_\-\s.])(handle|knob|pull)s?([_\-\s.0-9]|$)", re.IGNORECASE)
 
@@ -146,6 +150,62 @@ class Articulation:
     def pieces_of(self, links) -> Tuple[CollisionPiece, ...]:
         links = set(links)
         return tuple(p for p in self.pieces if p.link in links)
+
+
+def _panel(pieces: Sequence[CollisionPiece]) -> CollisionPiece:
+    """The piece with the largest box (a door's leaf, a drawer's front board)."""
+    return max(pieces, key=lambda pc: float(np.prod(np.maximum(np.ptp(pc.mesh.vertices, axis=0), 1e-3))))
+
+
+def outer_normal(art: Articulation, joint: JointModel) -> np.ndarray:
+    """(3,) unit outward normal of the moving part's front at ``q0``: where its panel goes when it opens.
+
+    A drawer's is its opening direction along the axis; a door's or lid's its
+    panel's (:func:`_panel`) thinnest direction, turned the way the panel's
+    middle moves when it opens (the hinge may sit behind the panel's middle
+    plane, so that motion is a few degrees off the panel's normal).
+    """
+    a = np.asarray(joint.axis)
+    if joint.type == "prismatic":
+        return joint.open_direction * a
+    verts = _panel(art.pieces_of(joint.moving)).mesh.vertices
+    r = verts.mean(axis=0) - np.asarray(joint.pivot)
+    moves = joint.open_direction * np.cross(a, r - (r @ a) * a)
+    thin = np.linalg.eigh(np.cov((verts - verts.mean(axis=0)).T))[1][:, 0]
+    return thin if thin @ moves > 0 else -thin
+
+
+def handle_pieces(art: Articulation, joint: JointModel, min_protrusion: float = 0.01, max_protrusion: float = 0.10,
+                  max_width: float = 0.08) -> Tuple[CollisionPiece, ...]:
+    """The moving part's pieces that stand out of its front as a handle does, found from the geometry.
+
+    The front face is the outer side (:func:`outer_normal`) of the part's
+    panel (:func:`_panel`). A piece is a handle's when its vertices lie in
+    front of that face on average (within :data:`FRONT_TOL`: a handle may sit
+    in a recess of a thick panel), its far side stands ``min_protrusion`` to
+    ``max_protrusion`` out of it, and its narrower side across the normal is
+    at most ``max_width`` (a gripper closes across it). A basket's front wires
+    qualify, as a hand pulls a basket by them; a handle's standoffs, flush
+    with the bar's back, may not.
+    """
+    n = outer_normal(art, joint)
+    pieces = art.pieces_of(joint.moving)
+    # two in-plane axes across the normal
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    panel = _panel(pieces)
+    front = float(np.max(panel.mesh.vertices @ n))
+    out = []
+    for pc in pieces:
+        if pc is panel:
+            continue
+        along = pc.mesh.vertices @ n
+        across = sorted((np.ptp(pc.mesh.vertices @ u), np.ptp(pc.mesh.vertices @ w)))
+        if (along.mean() >= front - FRONT_TOL and min_protrusion <= along.max() - front <= max_protrusion
+                and across[0] <= max_width):
+            out.append(pc)
+    return tuple(out)
 
 
 def joint_motion(kind: str, axis: np.ndarray, q: float) -> np.ndarray:

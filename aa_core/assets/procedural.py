@@ -41,6 +41,11 @@ def _refrigerator(pa, rng, dims):
     return pa.RefrigeratorAsset(**dims, handle_left=bool(rng.integers(2)))
 
 
+def _dishwasher(pa, rng, dims):
+    # the class refuses a handle longer than the door is wide (its default handle is 0.66 m)
+    return pa.DishwasherAsset(**dims, handle_length=0.8 * dims["width"])
+
+
 def _plain(name):
     return lambda pa, rng, dims: getattr(pa, name)(**dims)
 
@@ -51,7 +56,7 @@ KINDS: Dict[str, tuple] = {
     "partitioned_cabinet": ("RecursivelyPartitionedCabinetAsset", _partitioned),
     "microwave": ("MicrowaveAsset", _microwave),
     "refrigerator": ("RefrigeratorAsset", _refrigerator),
-    "dishwasher": ("DishwasherAsset", _plain("DishwasherAsset")),
+    "dishwasher": ("DishwasherAsset", _dishwasher),
     "wall_cabinet": ("WallCabinetAsset", _plain("WallCabinetAsset")),
     "base_cabinet": ("BaseCabinetAsset", _plain("BaseCabinetAsset")),
 }

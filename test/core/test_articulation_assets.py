@@ -1,12 +1,13 @@
 """Articulated URDFs: scene-synthesizer's seeded assets, their joints against PyBullet's reading of the
 same file, the rigid maps of moving parts, and the refusals with their reasons."""
 import math
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pybullet as p
 import pytest
 
-from aa_core.assets.articulation import load_articulation
+from aa_core.assets.articulation import handle_pieces, load_articulation, outer_normal
 from aa_core.assets.procedural import KINDS, export
 from aa_core.errors import AssetError
 from aa_core.se3 import quat_to_matrix
@@ -101,6 +102,34 @@ def test_a_moving_parts_rigid_map_follows_the_joint_in_pybullet(suite):
                     assert np.linalg.norm(j.motion(q)[:3, 3]) == pytest.approx(abs(q - j.q0), abs=1e-9)
         finally:
             p.disconnect(cid)
+
+
+def test_handles_are_found_from_the_geometry_where_the_file_names_them(suite, tmp_path):
+    for (kind, seed), path in suite.items():
+        art = load_articulation(str(path))
+        for j in art.joints:
+            n = outer_normal(art, j)
+            # the part's front goes out along the normal as it opens
+            moved = j.motion(j.q0 + 0.1 * (j.q_open - j.q0))
+            centre = np.mean([pc.mesh.vertices.mean(axis=0) for pc in art.pieces_of(j.moving)], axis=0)
+            assert (moved[:3, :3] @ centre + moved[:3, 3] - centre) @ n > 0, (kind, j.name)
+            if j.type == "revolute":
+                assert abs(n @ np.asarray(j.axis)) < 1e-6
+            found = {(pc.link, pc.name) for pc in handle_pieces(art, j)}
+            named = {(pc.link, pc.name) for pc in art.pieces_of(j.moving) if pc.named_handle}
+            # a dishwasher basket has no handle by name; its front wires stand out as one
+            assert found == named if kind != "dishwasher" else named <= found, (kind, seed, j.name)
+    # the same cabinet with its handles taken off: nothing stands out of the fronts
+    text = suite[("cabinet", 0)].read_text()
+    root = ET.fromstring(text)
+    for link in root.findall("link"):
+        for tag in ("collision", "visual"):
+            for elem in [e for e in link.findall(tag) if "handle" in (e.get("name") or "")]:
+                link.remove(elem)
+    bare = tmp_path / "bare.urdf"
+    bare.write_text(ET.tostring(root, encoding="unicode"))
+    art = load_articulation(str(bare))
+    assert all(handle_pieces(art, j) == () for j in art.joints)
 
 
 URDF = """<robot name="box">
