@@ -119,3 +119,25 @@ def test_a_drawer_pulled_at_an_angle_jams(world, cabinet, emb):
     assert not v.passed and v.progress < 0.95, v
     straight = world.run(drawer, target, contact, opening_waypoints(drawer, contact, target))
     assert straight.passed, straight
+
+
+def test_the_grasp_generator_on_the_handles_gives_grasps_that_open_the_parts(world, cabinet, emb):
+    from aa_core.assets.articulation import outer_normal
+    from aa_core.physics.gripper_collision import GripperCollisionChecker, load_gripper_model
+    from aa_core.skills.articulation.handles import handle_grasps
+
+    model = load_gripper_model(emb)
+    checker = GripperCollisionChecker(model, [pc.mesh for pc in cabinet.pieces], emb.validation.finger_open)
+    for j in cabinet.joints:
+        grasps = handle_grasps(cabinet, j, emb, model, np.random.default_rng(0), limit=6)
+        assert len(grasps) == 6 and [g.score for g in grasps] == sorted((g.score for g in grasps), reverse=True)
+        inward = -outer_normal(cabinet, j)
+        handle = np.vstack([pc.mesh.vertices for pc in cabinet.pieces_of(j.moving) if pc.named_handle])
+        for g in grasps:
+            assert g.pose[:3, :3] @ np.asarray(emb.gripper.approach_axis) @ inward >= np.cos(0.5)
+            assert not checker.in_collision(g.pose)
+            # both contacts on the handle's box
+            assert np.all(g.contacts >= handle.min(axis=0) - 1e-6) and np.all(g.contacts <= handle.max(axis=0) + 1e-6)
+        target = j.target()
+        verdicts = [world.run(j, target, g.pose, opening_waypoints(j, g.pose, target)) for g in grasps[:4]]
+        assert sum(v.passed for v in verdicts) >= 3, (j.name, verdicts)
