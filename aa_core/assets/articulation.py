@@ -152,7 +152,7 @@ class Articulation:
         return tuple(p for p in self.pieces if p.link in links)
 
 
-def _panel(pieces: Sequence[CollisionPiece]) -> CollisionPiece:
+def panel_piece(pieces: Sequence[CollisionPiece]) -> CollisionPiece:
     """The piece with the largest box (a door's leaf, a drawer's front board)."""
     return max(pieces, key=lambda pc: float(np.prod(np.maximum(np.ptp(pc.mesh.vertices, axis=0), 1e-3))))
 
@@ -161,14 +161,14 @@ def outer_normal(art: Articulation, joint: JointModel) -> np.ndarray:
     """(3,) unit outward normal of the moving part's front at ``q0``: where its panel goes when it opens.
 
     A drawer's is its opening direction along the axis; a door's or lid's its
-    panel's (:func:`_panel`) thinnest direction, turned the way the panel's
+    panel's (:func:`panel_piece`) thinnest direction, turned the way the panel's
     middle moves when it opens (the hinge may sit behind the panel's middle
     plane, so that motion is a few degrees off the panel's normal).
     """
     a = np.asarray(joint.axis)
     if joint.type == "prismatic":
         return joint.open_direction * a
-    verts = _panel(art.pieces_of(joint.moving)).mesh.vertices
+    verts = panel_piece(art.pieces_of(joint.moving)).mesh.vertices
     r = verts.mean(axis=0) - np.asarray(joint.pivot)
     moves = joint.open_direction * np.cross(a, r - (r @ a) * a)
     thin = np.linalg.eigh(np.cov((verts - verts.mean(axis=0)).T))[1][:, 0]
@@ -180,7 +180,7 @@ def handle_pieces(art: Articulation, joint: JointModel, min_protrusion: float = 
     """The moving part's pieces that stand out of its front as a handle does, found from the geometry.
 
     The front face is the outer side (:func:`outer_normal`) of the part's
-    panel (:func:`_panel`). A piece is a handle's when its vertices lie in
+    panel (:func:`panel_piece`). A piece is a handle's when its vertices lie in
     front of that face on average (within :data:`FRONT_TOL`: a handle may sit
     in a recess of a thick panel), its far side stands ``min_protrusion`` to
     ``max_protrusion`` out of it, and its narrower side across the normal is
@@ -194,7 +194,7 @@ def handle_pieces(art: Articulation, joint: JointModel, min_protrusion: float = 
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
     w = np.cross(n, u)
-    panel = _panel(pieces)
+    panel = panel_piece(pieces)
     front = float(np.max(panel.mesh.vertices @ n))
     out = []
     for pc in pieces:

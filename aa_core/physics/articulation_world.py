@@ -25,7 +25,7 @@ import logging
 import pathlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Dict, Sequence
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 import pybullet as p
@@ -43,7 +43,7 @@ PARK = (0.0, 0.0, -5.0)
 LOCK_FORCE = 1.0e5
 # m the hand may start inside the articulated body
 PENETRATION_TOL = 0.005
-FAILURES = ("penetration_at_start", "contact_lost", "not_opened")
+FAILURES = ("penetration_at_start", "contact_lost", "not_reached")
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class ArticulationVerdict:
     passed: bool
     failure_reason: str
     q_final: float
-    progress: float         # (q_T - q0) / (q* - q0): 1 reached the target, < 0 went the other way
+    progress: float         # (q_T - start) / (q* - start): 1 reached the target, < 0 went the other way
     contact_kept: bool
     steps: int
 
@@ -143,11 +143,12 @@ class ArticulationWorld(HandWorld):
                              physicsClientId=cid)
         self.reset_joints()
 
-    def reset_joints(self, locked: Sequence[str] = ()) -> None:
-        """Every movable joint at its ``q0``, at rest, with friction; ``locked`` ones held fast."""
+    def reset_joints(self, locked: Sequence[str] = (), start: Optional[Dict[str, float]] = None) -> None:
+        """Every movable joint at its ``q0`` (or ``start``'s value), at rest, with friction; ``locked`` ones held."""
+        start = start or {}
         for j in self.art.joints:
             i = self.joint_index[j.name]
-            p.resetJointState(self.body, i, j.q0, 0.0, physicsClientId=self.cid)
+            p.resetJointState(self.body, i, start.get(j.name, j.q0), 0.0, physicsClientId=self.cid)
             force = LOCK_FORCE if j.name in locked else self.protocol.joint_friction
             p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
                                     physicsClientId=self.cid)
@@ -156,16 +157,18 @@ class ArticulationWorld(HandWorld):
         return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0])
 
     def run(self, joint: JointModel, target: float, contact: np.ndarray, waypoints: Sequence[np.ndarray],
-            grasp: bool = True, locked: Sequence[str] = ()) -> ArticulationVerdict:
+            grasp: bool = True, locked: Sequence[str] = (), start: Optional[float] = None) -> ArticulationVerdict:
         """One trial (module docstring): ``contact`` and ``waypoints`` are (4, 4) ee_link poses, asset frame.
 
-        ``target`` is the joint position the waypoints are meant to reach.
+        ``target`` is the joint position the waypoints are meant to reach from
+        ``start`` (default ``q0``; a closing trial starts with the part open).
         """
         self.require_open()
         if self.body < 0:
             raise SimulationError("no articulated body loaded")
         pr, g, hand = self.protocol, self._g, self.hand
-        self.reset_joints(locked)
+        start = joint.q0 if start is None else float(start)
+        self.reset_joints(locked, {joint.name: start})
         self.set_step(GRAVITY)
         approach = contact[:3, :3] @ np.asarray(g.approach_axis, float)
         pre = contact.copy()
@@ -176,7 +179,7 @@ class ArticulationWorld(HandWorld):
         hand.drive_fingers(opening if grasp else 0.0, 1.0)
         steps = 0
         if hand.penetration(self.body) < -PENETRATION_TOL:
-            return self._verdict(joint, target, False, "penetration_at_start", False, steps)
+            return self._verdict(joint, start, target, False, "penetration_at_start", False, steps)
         for k in range(1, pr.approach_steps + 1):
             s = k / pr.approach_steps
             hand.move_target(pre[:3, 3] + s * (contact[:3, 3] - pre[:3, 3]), matrix_to_quat(contact[:3, :3]))
@@ -206,15 +209,15 @@ class ArticulationWorld(HandWorld):
                   if p.getJointInfo(self.body, i, physicsClientId=self.cid)[12].decode() in joint.moving}
         kept = any(pt[4] in moving and pt[3] in hand.fingers
                    for pt in p.getClosestPoints(hand.body, self.body, 0.002, physicsClientId=self.cid))
-        return self._verdict(joint, target, True, "", kept, steps, grasp)
+        return self._verdict(joint, start, target, True, "", kept, steps, grasp)
 
-    def _verdict(self, joint, target, ran, reason, kept, steps, grasp=True) -> ArticulationVerdict:
+    def _verdict(self, joint, start, target, ran, reason, kept, steps, grasp=True) -> ArticulationVerdict:
         q = self.q(joint.name)
-        wanted = target - joint.q0
-        progress = (q - joint.q0) / wanted if abs(wanted) > 1e-12 else 0.0
+        wanted = target - start
+        progress = (q - start) / wanted if abs(wanted) > 1e-12 else 0.0
         if ran and not reason:
             if progress < self.protocol.pass_fraction:
-                reason = "not_opened"
+                reason = "not_reached"
             elif grasp and not kept:
                 reason = "contact_lost"
         self.hand.to_park(0.0)

@@ -92,7 +92,7 @@ def test_the_same_trajectory_pushed_on_the_hinge_side_fails(world, cabinet, emb)
     hinge_side[:3, 3] += to_hinge * (1.0 - 0.03 / np.linalg.norm(to_hinge))
     target = door.target()
     v = world.run(door, target, hinge_side, opening_waypoints(door, hinge_side, target), grasp=False)
-    assert not v.passed and v.failure_reason == "not_opened" and v.progress < 0.2, v
+    assert not v.passed and v.failure_reason == "not_reached" and v.progress < 0.2, v
 
 
 def test_a_locked_joint_fails(world, cabinet, emb):
@@ -141,3 +141,21 @@ def test_the_grasp_generator_on_the_handles_gives_grasps_that_open_the_parts(wor
         target = j.target()
         verdicts = [world.run(j, target, g.pose, opening_waypoints(j, g.pose, target)) for g in grasps[:4]]
         assert sum(v.passed for v in verdicts) >= 3, (j.name, verdicts)
+
+
+def test_an_open_door_and_drawer_pushed_on_their_panels_close(world, cabinet, emb):
+    from aa_core.physics.gripper_collision import load_gripper_model
+    from aa_core.skills.articulation.pushes import closing_waypoints, push_poses
+
+    model = load_gripper_model(emb)
+    for j in cabinet.joints:
+        start = j.target()
+        poses = push_poses(cabinet, j, emb, model, start)
+        assert poses, j.name
+        v = world.run(j, j.q_closed, poses[0], closing_waypoints(j, poses[0], start), grasp=False, start=start)
+        assert v.passed and abs(v.q_final - j.q_closed) < 0.05 * abs(start - j.q_closed), (j.name, v)
+        # the same push carried the other way (further open) closes nothing
+        away = [j.motion(start + (start - j.q_closed) * 0.2 * k / 20) @ np.linalg.inv(j.motion(start)) @ poses[0]
+                for k in range(1, 21)]
+        v = world.run(j, j.q_closed, poses[0], away, grasp=False, start=start)
+        assert not v.passed and v.failure_reason == "not_reached" and v.progress <= 0.05, (j.name, v)
