@@ -185,8 +185,7 @@ def handle_pieces(art: Articulation, joint: JointModel, min_protrusion: float = 
     in a recess of a thick panel), its far side stands ``min_protrusion`` to
     ``max_protrusion`` out of it, and its narrower side across the normal is
     at most ``max_width`` (a gripper closes across it). A basket's front wires
-    qualify, as a hand pulls a basket by them; a handle's standoffs, flush
-    with the bar's back, may not.
+    qualify, as a hand pulls a basket by them.
     """
     n = outer_normal(art, joint)
     pieces = art.pieces_of(joint.moving)

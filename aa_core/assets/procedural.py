@@ -19,7 +19,7 @@ from aa_core.errors import ConfigError
 
 # outer dimensions are the class default times a factor drawn in [1 - SPREAD, 1 + SPREAD]
 SPREAD = 0.15
-# (width, depth, height) of the classes that have no defaults: a kitchen base cabinet's
+# (width, depth, height) of the classes that have no defaults: kitchen cabinet sizes
 BASE = {"CabinetAsset": (0.5, 0.45, 0.6), "RecursivelyPartitionedCabinetAsset": (0.8, 0.45, 0.9)}
 
 
