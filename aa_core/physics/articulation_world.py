@@ -2,9 +2,10 @@
 
 The articulated body is loaded from its URDF with a fixed base at the asset
 frame. Its links get mass properties from their collision geometry at
-:attr:`ArticulationProtocol.density` (generated furniture often carries a
+:attr:`ArticulationProtocol.density`, each piece solid up to a wall of
+:data:`SHELL` and hollow beyond (generated furniture often carries a
 placeholder mass and a unit inertia, which would make a door weigh like a
-flywheel), and each movable joint is free but not frictionless: a velocity
+flywheel; a solid 7 cm refrigerator door would weigh 40 kg), and each movable joint is free but not frictionless: a velocity
 motor at zero target with ``joint_friction`` as its force stands in for
 Coulomb friction, and PyBullet's joint damping for viscous losses (a
 frictionless door swings on at a touch and passes any push).
@@ -41,6 +42,8 @@ from aa_core.se3 import matrix_to_quat
 PARK = (0.0, 0.0, -5.0)
 # a joint held by a motor this strong does not move under a hand
 LOCK_FORCE = 1.0e5
+# m of wall: a piece holds at most its surface area times this of material
+SHELL = 0.01
 # m the hand may start inside the articulated body
 PENETRATION_TOL = 0.005
 FAILURES = ("penetration_at_start", "contact_lost", "not_reached")
@@ -97,7 +100,9 @@ def inertial_urdf(art: Articulation, density: float) -> str:
         for pc in pieces:
             pc.apply_transform(world_to_link)
         volume = sum(max(float(pc.volume), 0.0) for pc in pieces)
-        mass = max(density * volume, 1e-3)
+        # a thick piece is a hollow shell (a refrigerator door, an oven front), a thin one a solid board
+        material = sum(min(max(float(pc.volume), 0.0), float(pc.area) * SHELL) for pc in pieces)
+        mass = max(density * material, 1e-3)
         com = (sum(pc.volume * np.asarray(pc.center_mass) for pc in pieces) / volume if volume > 1e-12
                else np.mean(np.vstack([pc.vertices for pc in pieces]), axis=0))
         moments, axes = convex_inertia(pieces, mass, com)
