@@ -47,6 +47,10 @@ if ! cmp -s requirements.txt "$VENV/.requirements.installed"; then
   log "installing pinned Python packages (a few minutes the first time)"
   "$VENV/bin/pip" install -q --upgrade pip wheel
   "$VENV/bin/pip" install -q -r requirements.txt -c constraints.txt
+  # scene-synthesizer asks for trimesh[easy], which brings Embree (embreex). Nothing here casts
+  # rays with it, and it reserves enough address space that a child loading an untrusted asset
+  # under a 500 MB limit hangs in OpenBLAS instead of failing with the limit's message.
+  "$VENV/bin/pip" uninstall -q -y embreex
   cp requirements.txt "$VENV/.requirements.installed"
 fi
 "$VENV/bin/python" tools/patch_ros_cmake.py
