@@ -5,10 +5,11 @@ frame. Its links get mass properties from their collision geometry at
 :attr:`ArticulationProtocol.density`, each piece solid up to a wall of
 :data:`SHELL` and hollow beyond (generated furniture often carries a
 placeholder mass and a unit inertia, which would make a door weigh like a
-flywheel; a solid 7 cm refrigerator door would weigh 40 kg), and each movable joint is free but not frictionless: a velocity
-motor at zero target with ``joint_friction`` as its force stands in for
-Coulomb friction, and PyBullet's joint damping for viscous losses (a
-frictionless door swings on at a touch and passes any push).
+flywheel; a solid 7 cm refrigerator door would weigh 44 kg), and each
+movable joint is free but not frictionless: a velocity motor at zero
+target with ``joint_friction`` as its force stands in for Coulomb friction,
+and PyBullet's joint damping for viscous losses (a frictionless door swings
+on at a touch and passes any push).
 
 A trial (:meth:`ArticulationWorld.run`): the hand, fingers open, at
 ``pregrasp_distance`` behind the contact pose; it approaches over
@@ -125,6 +126,7 @@ class ArticulationWorld(HandWorld):
         self.hand = self.hands[0]
         self.body, self.art = -1, None
         self.joint_index: Dict[str, int] = {}
+        self.link_index: Dict[str, int] = {}
 
     def set_articulation(self, art: Articulation) -> None:
         """Load ``art`` (replacing the current one) with computed masses and joint friction."""
@@ -139,8 +141,10 @@ class ArticulationWorld(HandWorld):
         if body < 0:
             raise SimulationError(f"PyBullet could not load {art.path}")
         self.body, self.art = body, art
-        self.joint_index = {p.getJointInfo(body, i, physicsClientId=cid)[1].decode(): i
-                            for i in range(p.getNumJoints(body, physicsClientId=cid))}
+        infos = [p.getJointInfo(body, i, physicsClientId=cid) for i in range(p.getNumJoints(body, physicsClientId=cid))]
+        self.joint_index = {info[1].decode(): i for i, info in enumerate(infos)}
+        # a PyBullet link's index is that of the joint it is the child of
+        self.link_index = {info[12].decode(): i for i, info in enumerate(infos)}
         for link in [-1, *self.joint_index.values()]:
             p.changeDynamics(body, link, lateralFriction=self._v.lateral_friction, physicsClientId=cid)
         for j in art.joints:
@@ -209,9 +213,7 @@ class ArticulationWorld(HandWorld):
         for _ in range(pr.settle_steps):
             self.step()
         steps += pr.motion_steps + pr.settle_steps
-        # a PyBullet link's index is that of the joint it is the child of
-        moving = {i for i in self.joint_index.values()
-                  if p.getJointInfo(self.body, i, physicsClientId=self.cid)[12].decode() in joint.moving}
+        moving = {self.link_index[name] for name in joint.moving if name in self.link_index}
         kept = any(pt[4] in moving and pt[3] in hand.fingers
                    for pt in p.getClosestPoints(hand.body, self.body, 0.002, physicsClientId=self.cid))
         return self._verdict(joint, start, target, True, "", kept, steps, grasp)

@@ -70,8 +70,8 @@ def handle_grasps(art: Articulation, joint: JointModel, emb: Embodiment, model: 
     a_ee = np.asarray(emb.gripper.approach_axis, float)
     inward = -outer_normal(art, joint)
     ok = np.einsum("nij,j,i->n", rot, a_ee, inward) >= np.cos(approach_cone)
-    checker = GripperCollisionChecker(model, [_hull(pc.mesh) for pc in art.pieces],
-                                      emb.validation.finger_open)
+    # the checker takes each piece's hull itself
+    checker = GripperCollisionChecker(model, [pc.mesh for pc in art.pieces], emb.validation.finger_open)
     out = []
     for i in np.flatnonzero(ok)[np.argsort(-pairs.score[index[np.flatnonzero(ok)]], kind="stable")]:
         pose = np.eye(4)

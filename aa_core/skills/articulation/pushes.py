@@ -15,7 +15,6 @@ from __future__ import annotations
 from typing import List, Sequence
 
 import numpy as np
-import trimesh
 
 from aa_core.assets.articulation import Articulation, JointModel, outer_normal, panel_piece
 from aa_core.embodiment import Embodiment
@@ -25,14 +24,17 @@ from aa_core.skills.grasp.template import fingertip_reach
 
 
 def _moved(mesh: MeshData, t: np.ndarray) -> MeshData:
-    hull = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).convex_hull
-    return MeshData(np.asarray(hull.vertices, float) @ t[:3, :3].T + t[:3, 3], np.asarray(hull.faces, np.int64))
+    # the collision checker takes the hull of the vertices itself
+    return MeshData(np.asarray(mesh.vertices, float) @ t[:3, :3].T + t[:3, 3], mesh.faces)
 
 
 def push_poses(art: Articulation, joint: JointModel, emb: Embodiment, model: GripperModel, start: float,
                inset: float = 0.04, grid: int = 4, standoff: float = 0.003,
                pregrasp_distance: float = 0.10) -> List[np.ndarray]:
-    """ee_link poses (4, 4, asset frame) pushing ``joint``'s part, open at ``start``, towards closed (module docstring)."""
+    """ee_link poses (4, 4, asset frame) pushing ``joint``'s part, open at ``start``, towards closed.
+
+    See the module docstring.
+    """
     open_t = joint.motion(start)
     panel = panel_piece(art.pieces_of(joint.moving)).mesh.vertices @ open_t[:3, :3].T + open_t[:3, 3]
     n = open_t[:3, :3] @ outer_normal(art, joint)
