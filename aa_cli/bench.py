@@ -89,6 +89,43 @@ def large_ready(pairs, assets) -> tuple:
                          f"{k} {100 * a / b:.1f}% ({a} of {b})" for k, (a, b) in figures.items())]
 
 
+def articulated_suite(seeds: int, folder: pathlib.Path) -> list:
+    """scene-synthesizer's articulated kinds at seeds 0..seeds-1, exported to URDF under ``folder``."""
+    from aa_core.assets.procedural import KINDS, export
+    from aa_core.export.episodes import stdout_to_stderr
+
+    with stdout_to_stderr():   # scene-synthesizer prints while it builds
+        return [str(export(kind, seed, folder).resolve()) for seed in range(seeds) for kind in KINDS]
+
+
+def part_ready(reports, skill_names) -> tuple:
+    """Per skill acting on movable parts: (ready parts, parts, median clusters per ready part), and its line.
+
+    A failed request counts its asset's movable joints as attempted parts none of which is ready.
+    """
+    from aa_core.assets.loading import load_asset
+    from aa_core.errors import AnnotateError
+
+    out = {}
+    for skill in skill_names:
+        rows = [r["movable_parts"][skill] for r in reports if skill in r.get("movable_parts", {})]
+        if not rows:
+            continue
+        failed = 0
+        for r in reports:
+            if not r["success"]:
+                try:
+                    failed += len(load_asset(r["asset"]).joints)
+                except (AnnotateError, OSError):
+                    failed += 1
+        clusters = [c for row in rows for c in row["clusters"]]
+        out[skill] = (sum(row["ready"] for row in rows), sum(row["parts"] for row in rows) + failed,
+                      float(np.median(clusters)) if clusters else None)
+    lines = [f"{skill} per (asset, movable part): Ready {100 * a / b:.1f}% ({a} of {b}), median clusters per "
+             f"ready part {'-' if c is None else f'{c:.0f}'}" for skill, (a, b, c) in out.items()]
+    return out, lines
+
+
 def suite(random_count: int, everyday: bool, household: bool = False, large: int = 0) -> list:
     data = pathlib.Path(pybullet_data.getDataPath())
     assets = [str(data / "random_urdfs" / f"{i:03d}" / f"{i:03d}.urdf") for i in range(random_count)]
@@ -146,6 +183,8 @@ def cmd_bench(args) -> int:
     from .session import BatchRunner, GraphSession
 
     assets = suite(args.random, not args.no_everyday, args.household, args.large)
+    if args.articulated:
+        assets += articulated_suite(args.articulated, pathlib.Path(args.out) / "articulated")
     if not args.skills:
         args.skills = served_skills(args.embodiment or "franka_panda")
     bound = measure_bound(args.embodiment or "franka_panda", args.skills)
@@ -170,7 +209,8 @@ def cmd_bench(args) -> int:
         f"suite: {len(assets)} assets ({args.random} random_urdfs"
         f"{' + everyday objects' if not args.no_everyday else ''}"
         f"{' + robosuite household meshes' if args.household else ''}"
-        f"{f' + {args.large} random_urdfs large enough for two hands' if args.large else ''}), "
+        f"{f' + {args.large} random_urdfs large enough for two hands' if args.large else ''}"
+        f"{f' + scene-synthesizer furniture at {args.articulated} seeds' if args.articulated else ''}), "
         f"wall clock {wall:.0f} s, "
         f"{args.validators} validators",
         format_rows(rows),
@@ -181,6 +221,8 @@ def cmd_bench(args) -> int:
         f"{'Acc/Ready (paper)':>18} {'clusters (paper)':>17}",
     ]
     large, large_lines = large_ready(pairs, assets)
+    parts, part_lines = part_ready(reports, args.skills)
+    large_lines = large_lines + part_lines
     for skill, r in rows.items():
         pp = skills.REGISTRY[skill].paper if skill in skills.REGISTRY else None
         ref = (lambda x: f"({x:g})" if x is not None else "")
@@ -208,7 +250,7 @@ def cmd_bench(args) -> int:
         pathlib.Path(args.json_out).write_text(json.dumps(
             {"assets": len(assets), "wall_time": wall, "bound": bound, "throughput": ours,
              "skills": {k: v.__dict__ for k, v in rows.items()}, "failures": failures,
-             "two_hand_sized_ready": large,
+             "two_hand_sized_ready": large, "movable_part_ready": parts,
              "rollouts": rollout_json, "reports": reports}, indent=1, default=str))
     return 0
 

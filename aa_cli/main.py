@@ -365,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--large", type=int, default=0,
                     help="add the first N random_urdfs large enough for two hands (box: longest side >= 15 cm, "
                          "middle >= 8 cm)")
+    bn.add_argument("--articulated", type=int, default=0, metavar="SEEDS",
+                    help="add scene-synthesizer's articulated furniture: every kind at seeds 0..SEEDS-1, "
+                         "exported under OUT/articulated")
     bn.add_argument("--skills", nargs="+", default=None, metavar="SKILL",
                     help="skill families (default: every implemented one the embodiment serves)")
     bn.add_argument("--embodiment", default="")

@@ -13,7 +13,7 @@ import threading
 import time
 
 from .graph import NODE_MODULES, POOLS, Graph, random_domain
-from .summary import (annotation_summary, candidate_records, figures_json, format_annotation, format_asset,
+from .summary import (annotation_summary, candidate_records, figures_json, part_figures, format_annotation, format_asset,
                       pair_figures)
 
 GRAPH_START_TIMEOUT = 60.0
@@ -455,6 +455,7 @@ class BatchRunner:
                   "skills": figures_json(pairs), "_pairs": pairs,
                   "_table": format_asset(asset, pairs)}
         if result is not None and success:
+            report["movable_parts"] = part_figures(result, list(self.args.skills))
             report["annotation"] = annotation_summary(result.annotation, result.bag_path)
             report["_table"] += "\n" + format_annotation(report["annotation"])
         if self.args.json:

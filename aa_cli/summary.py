@@ -22,6 +22,22 @@ def pair_figures(asset: str, skills: List[str], success: bool, banks) -> List[Pa
     return out
 
 
+def part_figures(result, skills: List[str]) -> Dict[str, dict]:
+    """Per skill acting on movable parts: the parts attempted, those with a retained candidate, and the
+    cluster count of each ready part's bank (a bank is per movable part)."""
+    out = {}
+    for skill in skills:
+        attempted = [a.anchor_id for a in result.annotation.anchors if a.kind == "movable_part" and skill in a.skills]
+        if not attempted:
+            continue
+        banks = {b.anchor_id: b for b in result.banks if b.skill == skill and len(b.candidates)}
+        ready = [a for a in attempted if a in banks]
+        out[skill] = {"parts": len(attempted), "ready": len(ready),
+                      "clusters": [next((m.value for m in banks[a].metrics if m.name == "clusters"), 0.0)
+                                   for a in ready]}
+    return out
+
+
 def figures_json(pairs: List[PairFigures]) -> Dict[str, dict]:
     out = {}
     for p in pairs:
@@ -47,8 +63,14 @@ def annotation_summary(a, bag_path: str) -> dict:
         "uncertain_attributes": list(a.language.uncertain_attributes),
         "language_backend": a.language.backend, "vlm_answers_rejected": int(a.language.rejected),
         "parts": [{"part_id": p.part_id, "label": p.label, "points": p.point_count} for p in a.parts],
-        "affordances": [{"affordance": r.affordance, "part_id": r.part_id, "skills": list(r.skills)}
-                        for r in a.regions],
+        "affordances": [{"affordance": r.affordance, "part_id": r.part_id, "region_id": r.region_id,
+                         "skills": list(r.skills)} for r in a.regions],
+        "joints": [{"name": j.name, "type": j.type, "axis": [j.axis.x, j.axis.y, j.axis.z],
+                    "pivot": [j.pivot.x, j.pivot.y, j.pivot.z], "range": [j.lower, j.upper], "q0": j.q0,
+                    "child": j.child,
+                    "handle": next((x.description.rsplit("handle: ", 1)[-1] for x in a.anchors
+                                    if x.kind == "movable_part" and x.anchor_id.endswith("/joint/" + j.name)), "")}
+                   for j in a.joints],
         "keypoints": [k.name for k in a.keypoints],
         "coverage": a.coverage, "voxel_iou": a.voxel_iou, "views": a.views, "previews": previews,
     }
@@ -57,8 +79,12 @@ def annotation_summary(a, bag_path: str) -> dict:
 def format_annotation(s: dict) -> str:
     label = {p["part_id"]: p["label"] for p in s["parts"]}
     parts = ", ".join(label.values())
-    regions = ", ".join(f"{r['affordance']} ({label.get(r['part_id'], 'object')})" for r in s["affordances"])
-    return (f"  {s['phrase']!r}: parts {parts}; affordances {regions}; cloud coverage {s['coverage']:.3f} "
+    # a movable part's regions are named after its joint ("<joint>/handle_0")
+    regions = ", ".join(f"{r['affordance']} ({label.get(r['part_id'], r['region_id'].split('/')[0])})"
+                        for r in s["affordances"])
+    joints = "".join(f"; {j['type']} joint {j['name']} moves {j['child']}, range [{j['range'][0]:.3g}, "
+                     f"{j['range'][1]:.3g}], handle {j['handle']}" for j in s.get("joints", ()))
+    return (f"  {s['phrase']!r}: parts {parts}; affordances {regions}{joints}; cloud coverage {s['coverage']:.3f} "
             f"from {s['views']} views; language {s['language_backend']}"
             + (f"; pictures in {s['previews']}" if s["previews"] else ""))
 

@@ -12,6 +12,8 @@ from typing import Tuple
 
 import numpy as np
 
+from aa_core.se3 import rotation_about
+
 SKILLS = (
     "grasp", "dex_grasp", "bi_grasp", "bi_dex_grasp", "articulation",
     "insertion", "hanging", "deformable", "navigation",
@@ -41,6 +43,75 @@ class MeshData:
 
 
 @dataclass(frozen=True)
+class JointModel:
+    """A revolute or prismatic joint of an articulated asset at its initial state (asset frame).
+
+    The paper's ``J = (joint, type, world axis, pivot, q_min, q_max, parent
+    body, child body)`` with the initial state ``q0`` and the opening
+    direction (see :mod:`aa_core.assets.articulation`).
+
+    Attributes
+    ----------
+    name, type : str
+        ``type`` is ``"revolute"`` or ``"prismatic"``.
+    axis : (3,) float
+        Unit joint axis in the asset frame.
+    pivot : (3,) float
+        The joint frame's origin, a point on the axis.
+    lower, upper : float
+        Limits (rad or m).
+    parent, child : str
+        Link names.
+    q0 : float
+        Initial position.
+    open_direction : float
+        +1 or -1: the sign of ``q_open - q0``.
+    moving : tuple of str
+        The child and every link below it.
+    """
+
+    name: str
+    type: str
+    axis: Tuple[float, float, float]
+    pivot: Tuple[float, float, float]
+    lower: float
+    upper: float
+    parent: str
+    child: str
+    q0: float
+    open_direction: float
+    moving: Tuple[str, ...]
+
+    @property
+    def q_open(self) -> float:
+        """The limit the part opens towards."""
+        return self.upper if self.open_direction > 0 else self.lower
+
+    @property
+    def q_closed(self) -> float:
+        return self.lower if self.open_direction > 0 else self.upper
+
+    def motion(self, q: float) -> np.ndarray:
+        """(4, 4) rigid map of the moving part from ``q0`` to ``q``, in the asset frame.
+
+        Revolute: ``p -> c + G (p - c)``, ``G = Exp((q - q0) [a]x)`` about the pivot ``c``;
+        prismatic: ``p -> p + (q - q0) a``.
+        """
+        a, c = np.asarray(self.axis, float), np.asarray(self.pivot, float)
+        t = np.eye(4)
+        if self.type == "revolute":
+            t[:3, :3] = rotation_about(a, q - self.q0)
+            t[:3, 3] = c - t[:3, :3] @ c
+        else:
+            t[:3, 3] = (q - self.q0) * a
+        return t
+
+    def target(self, fraction: float = 0.7) -> float:
+        """``clip(q0 + fraction (q_open - q0), lower, upper)``: how far an opening trajectory goes."""
+        return float(np.clip(self.q0 + fraction * (self.q_open - self.q0), self.lower, self.upper))
+
+
+@dataclass(frozen=True)
 class Asset:
     asset_id: str
     uri: str
@@ -53,6 +124,12 @@ class Asset:
     surface: MeshData
     collision_parts: Tuple[MeshData, ...]
     warnings: Tuple[str, ...] = ()
+    # articulated URDFs: the movable joints, the link and <collision> element each collision part
+    # comes from (one entry per part), and the joints that are no movable part, with the reason
+    joints: Tuple[JointModel, ...] = ()
+    part_links: Tuple[str, ...] = ()
+    part_names: Tuple[str, ...] = ()
+    skipped_joints: Tuple[str, ...] = ()
 
     @property
     def bounds(self) -> np.ndarray:

@@ -12,6 +12,7 @@ find_package(sensor_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/ArticulatedJoint.msg"
   "msg/Asset.msg"
   "msg/Anchor.msg"
   "msg/CandidateTarget.msg"

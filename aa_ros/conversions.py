@@ -68,7 +68,9 @@ def asset_msg(a: S.Asset) -> M.Asset:
                    center_of_mass=point_msg(a.center_of_mass), bbox_min=point_msg(lo),
                    bbox_max=point_msg(hi), surface=mesh_msg(a.surface),
                    collision_parts=[mesh_msg(p) for p in a.collision_parts],
-                   warnings=list(a.warnings))
+                   warnings=list(a.warnings), joints=[joint_msg(j) for j in a.joints],
+                   collision_part_links=list(a.part_links), collision_part_names=list(a.part_names),
+                   skipped_joints=list(a.skipped_joints))
 
 
 def asset_from_msg(m: M.Asset) -> S.Asset:
@@ -76,7 +78,21 @@ def asset_from_msg(m: M.Asset) -> S.Asset:
                    frame_id=m.frame_id, scale=m.scale, mass=m.mass,
                    center_of_mass=xyz(m.center_of_mass), surface=mesh_from_msg(m.surface),
                    collision_parts=tuple(mesh_from_msg(p) for p in m.collision_parts),
-                   warnings=tuple(m.warnings))
+                   warnings=tuple(m.warnings), joints=tuple(joint_from_msg(j) for j in m.joints),
+                   part_links=tuple(m.collision_part_links), part_names=tuple(m.collision_part_names),
+                   skipped_joints=tuple(m.skipped_joints))
+
+
+def joint_msg(j: S.JointModel) -> M.ArticulatedJoint:
+    return M.ArticulatedJoint(name=j.name, type=j.type, axis=vector_msg(j.axis), pivot=point_msg(j.pivot),
+                              lower=j.lower, upper=j.upper, parent=j.parent, child=j.child, q0=j.q0,
+                              open_direction=j.open_direction, moving=list(j.moving))
+
+
+def joint_from_msg(m: M.ArticulatedJoint) -> S.JointModel:
+    return S.JointModel(name=m.name, type=m.type, axis=xyz(m.axis), pivot=xyz(m.pivot), lower=m.lower,
+                        upper=m.upper, parent=m.parent, child=m.child, q0=m.q0, open_direction=m.open_direction,
+                        moving=tuple(m.moving))
 
 
 def anchor_msg(a: S.Anchor) -> M.Anchor:

@@ -13,7 +13,7 @@ from aa_interfaces.srv import GroundAsset
 from aa_ros import params, qos
 from aa_ros.base import AANode
 from aa_ros.conversions import (anchor_msg, asset_msg, cloud_msg, keypoint_msg, language_msg, part_msg,
-                                region_msg, symmetry_msg)
+                                region_msg, symmetry_msg, joint_msg)
 from aa_ros.spin import answer_errors, run_node
 
 
@@ -55,6 +55,7 @@ class VlNode(AANode):
                             regions=[region_msg(x) for x in g.regions],
                             symmetries=[symmetry_msg(x) for x in g.symmetries],
                             anchors=[anchor_msg(x) for x in g.anchors],
+                            joints=[joint_msg(j) for j in asset.joints],
                             cloud=cloud_msg(g.cloud.points, g.cloud.normals, g.labels, asset.frame_id, stamp),
                             coverage=float(g.cloud.coverage), coverage_eps=float(g.cloud.eps),
                             voxel_iou=float(g.cloud.voxel_iou), views=len(g.cloud.views),

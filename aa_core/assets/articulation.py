@@ -1,12 +1,17 @@
 """The movable joints of an articulated URDF and the geometry they move, at the initial state.
 
-For every revolute or prismatic joint, :func:`load_articulation` gives the
-paper's joint tuple ``J = (joint, type, world axis, pivot, q_min, q_max,
-parent body, child body)`` (revolute limits in radians, prismatic in metres),
-taken at the initial state ``q0``, with the opening direction: the way from
-``q0`` towards the limit farther from it (a closed door or drawer sits at one
-limit and opens towards the other). A URDF states no initial state; ``q0`` is
-every joint at 0, clipped into its limits, as PyBullet loads it.
+For every revolute or prismatic joint, the URDF loader
+(:func:`aa_core.assets.loading.load_asset`) stores in the asset the paper's
+joint tuple ``J = (joint, type, world axis, pivot, q_min, q_max, parent body,
+child body)`` (:class:`aa_core.schema.JointModel`; revolute limits in radians,
+prismatic in metres), taken at the initial state ``q0``, with the opening
+direction: the way from ``q0`` towards the limit farther from it (a closed
+door or drawer sits at one limit and opens towards the other). A URDF states
+no initial state; ``q0`` is every joint at 0, clipped into its limits, as
+PyBullet loads it. The asset also says which link and ``<collision>`` element
+each of its collision pieces comes from, so the articulation travels with
+the asset (through the isolated loader and the graph's messages) and
+:func:`articulation_of` rebuilds it anywhere.
 
 Each movable joint moves its child link and every link below it
 (:attr:`JointModel.moving`); a moving part's collision elements keep the
@@ -16,12 +21,12 @@ a collision element's or a link's name) is known by name
 from the geometry alone (what stands out of the part's front), so an
 annotation can say which way each was found.
 
-The geometry is read with :mod:`aa_core.assets.loading`'s URDF readers (the
-asset roots, file and triangle limits, missing meshes). What makes a joint
-unusable is refused with its reason: no ``<limit>``, zero or inverted limits,
-or a child that brings no collision geometry (nothing there to push or pull).
-Continuous joints (knobs, wheels) have no open limit and are listed in
-:attr:`Articulation.skipped`, as are fixed, floating and planar ones.
+A joint that cannot be a movable part is listed, with its reason, in the
+asset's ``skipped_joints``: no ``<limit>``, zero or inverted limits, a child
+that brings no collision geometry (nothing there to push or pull);
+continuous joints (knobs, wheels: no open limit), floating and planar ones.
+An asset without a single movable part is refused by :func:`articulation_of`
+with those reasons.
 """
 from __future__ import annotations
 
@@ -33,11 +38,10 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-from aa_core.assets.loading import (LoadLimits, _floats, _geometry, _parse_xml, _Reads, asset_path,
-                                    urdf_origin)
+from aa_core.assets.loading import LoadLimits, _floats, load_asset, urdf_origin
 from aa_core.assets.roots import ANY, AssetRoots
 from aa_core.errors import AssetError
-from aa_core.schema import MeshData
+from aa_core.schema import Asset, JointModel, MeshData
 
 MOVABLE = ("revolute", "prismatic")
 # limits closer than this (rad or m) are no range to move through
@@ -65,80 +69,15 @@ class CollisionPiece:
 
 
 @dataclass(frozen=True)
-class JointModel:
-    """A revolute or prismatic joint at the initial state (asset frame).
+class Articulation:
+    """The movable joints of one asset and its collision pieces at ``q0``, by link.
 
-    Attributes
-    ----------
-    name, type : str
-        ``type`` is ``"revolute"`` or ``"prismatic"``.
-    axis : (3,) float
-        Unit joint axis in the asset frame.
-    pivot : (3,) float
-        The joint frame's origin, a point on the axis.
-    lower, upper : float
-        Limits (rad or m).
-    parent, child : str
-        Link names.
-    q0 : float
-        Initial position.
-    open_direction : float
-        +1 or -1: the sign of ``q_open - q0``.
-    moving : tuple of str
-        The child and every link below it.
+    ``skipped`` says which joints are not movable parts and why.
     """
 
     name: str
-    type: str
-    axis: Tuple[float, float, float]
-    pivot: Tuple[float, float, float]
-    lower: float
-    upper: float
-    parent: str
-    child: str
-    q0: float
-    open_direction: float
-    moving: Tuple[str, ...]
-
-    @property
-    def q_open(self) -> float:
-        """The limit the part opens towards."""
-        return self.upper if self.open_direction > 0 else self.lower
-
-    @property
-    def q_closed(self) -> float:
-        return self.lower if self.open_direction > 0 else self.upper
-
-    def motion(self, q: float) -> np.ndarray:
-        """(4, 4) rigid map of the moving part from ``q0`` to ``q``, in the asset frame.
-
-        Revolute: ``p -> c + G (p - c)``, ``G = Exp((q - q0) [a]x)`` about the pivot ``c``;
-        prismatic: ``p -> p + (q - q0) a``.
-        """
-        a, c = np.asarray(self.axis), np.asarray(self.pivot)
-        t = joint_motion(self.type, a, q - self.q0)
-        if self.type == "revolute":
-            t[:3, 3] = c - t[:3, :3] @ c
-        return t
-
-    def target(self, fraction: float = 0.7) -> float:
-        """``clip(q0 + fraction (q_open - q0), lower, upper)``: how far an opening trajectory goes."""
-        return float(np.clip(self.q0 + fraction * (self.q_open - self.q0), self.lower, self.upper))
-
-
-@dataclass(frozen=True)
-class Articulation:
-    """The movable joints of one URDF and its links' collision pieces at ``q0``.
-
-    ``frames`` maps every link to its (4, 4) pose in the asset frame (the root
-    link's) at ``q0``; ``skipped`` says which joints are not movable parts and why.
-    """
-
-    path: str
-    root: str
     joints: Tuple[JointModel, ...]
     pieces: Tuple[CollisionPiece, ...]
-    frames: Dict[str, np.ndarray]
     skipped: Tuple[str, ...] = ()
 
     def joint(self, name: str) -> JointModel:
@@ -218,111 +157,111 @@ def joint_motion(kind: str, axis: np.ndarray, q: float) -> np.ndarray:
     return t
 
 
-def load_articulation(uri: str, roots: AssetRoots = ANY, limits: LoadLimits = LoadLimits(),
-                      logger: Optional[logging.Logger] = None) -> Articulation:
-    """The movable joints and collision pieces of the URDF at ``uri`` (module docstring).
+def joint_axis(j, path) -> np.ndarray:
+    """The unit ``<axis>`` of a URDF joint element (URDF's default x), zero if it has none usable."""
+    elem = j.find("axis")
+    axis = np.asarray(_floats(elem.get("xyz") if elem is not None else None, 3,
+                              f"{path}: joint {j.get('name')!r} axis", "1 0 0"), float)
+    norm = np.linalg.norm(axis)
+    return axis / norm if np.all(np.isfinite(axis)) and norm > 1e-9 else np.zeros(3)
 
-    Raises
-    ------
-    AssetError
-        Not a URDF, unreadable, a missing mesh, no movable joint, or a movable
-        joint that cannot move a part (its reason in the message).
+
+def _limits(j) -> Optional[Tuple[float, float]]:
+    limit = j.find("limit")
+    if limit is None:
+        return None
+    try:
+        return float(limit.get("lower", "0")), float(limit.get("upper", "0"))
+    except ValueError:
+        return None
+
+
+def initial_position(j) -> float:
+    """A URDF joint's initial state: 0, clipped into its limits when it has readable ones."""
+    lim = _limits(j) if j.get("type") in MOVABLE else None
+    if lim is None or not all(np.isfinite(lim)) or lim[1] < lim[0]:
+        return 0.0
+    return float(np.clip(0.0, *lim))
+
+
+def urdf_joints(root, path, frames: Dict[str, np.ndarray],
+                links_with_geometry: set) -> Tuple[Tuple[JointModel, ...], Tuple[str, ...]]:
+    """(movable joints, skipped joints with their reasons) of a parsed URDF (module docstring).
+
+    ``frames`` are the link poses at ``q0``; ``links_with_geometry`` the links
+    some collision piece belongs to.
     """
-    path = asset_path(uri, roots)
-    if path.suffix.lower() != ".urdf":
-        raise AssetError(f"{path}: articulated assets are URDFs; got {path.suffix!r}")
-    reads = _Reads(roots, limits)
-    root, digest = _parse_xml(path, reads, "URDF")
-    if root.tag != "robot":
-        raise AssetError(f"{path}: root element is <{root.tag}>, expected <robot>")
-    links = {l.get("name"): l for l in root.findall("link")}
     joints = root.findall("joint")
     children: Dict[str, list] = {}
     for j in joints:
-        parent, child = j.find("parent"), j.find("child")
-        if parent is None or child is None or parent.get("link") not in links or child.get("link") not in links:
-            raise AssetError(f"{path}: joint {j.get('name')!r} does not join two links of the file")
-        children.setdefault(parent.get("link"), []).append(j)
-    below = {j.find("child").get("link") for j in joints}
-    tops = [name for name in links if name not in below]
-    if len(tops) != 1:
-        raise AssetError(f"{path}: expected one root link, found {tops}")
-
-    movable, skipped, axes, q0s = [], [], {}, {}
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    out, skipped = [], []
     for j in joints:
         kind, name = j.get("type"), j.get("name")
         if kind not in MOVABLE:
             if kind != "fixed":
                 skipped.append(f"{name}: {kind} joint (no open and closed limit)")
             continue
-        axis = np.asarray(_floats(j.find("axis").get("xyz") if j.find("axis") is not None else None, 3,
-                                  f"{path}: joint {name!r} axis", "1 0 0"), float)
-        if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
-            raise AssetError(f"{path}: joint {name!r} has a zero or non-finite axis {axis.tolist()}")
-        limit = j.find("limit")
-        if limit is None:
-            raise AssetError(f"{path}: {kind} joint {name!r} has no <limit>: it needs lower and upper limits")
-        lo, hi = (_floats(limit.get(k), 1, f"{path}: joint {name!r} limit {k}", "0")[0] for k in ("lower", "upper"))
-        if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise AssetError(f"{path}: joint {name!r} has non-finite limits [{lo}, {hi}]")
-        if hi < lo:
-            raise AssetError(f"{path}: joint {name!r} has inverted limits: lower {lo} > upper {hi}")
-        if hi - lo < MIN_RANGE:
-            raise AssetError(f"{path}: joint {name!r} has zero range [{lo}, {hi}]: the part cannot move")
-        axes[name] = axis / np.linalg.norm(axis)
-        q0s[name] = float(np.clip(0.0, lo, hi))
-        movable.append((j, kind, lo, hi))
-
-    # link poses at q0, from the root down
-    frames = {tops[0]: np.eye(4)}
-    joint_frames: Dict[str, np.ndarray] = {}
-    stack = [tops[0]]
-    while stack:
-        parent = stack.pop()
-        for j in children.get(parent, []):
-            child = j.find("child").get("link")
-            if child in frames:
-                raise AssetError(f"{path}: link {child!r} has two parents or the joints form a loop")
-            joint_frames[j.get("name")] = frames[parent] @ urdf_origin(j, path)
-            motion = joint_motion(j.get("type"), axes.get(j.get("name"), np.zeros(3)), q0s.get(j.get("name"), 0.0))
-            frames[child] = joint_frames[j.get("name")] @ motion
-            stack.append(child)
-
-    warnings: list = []
-    pieces = []
-    for name, link in links.items():
-        for k, elem in enumerate(link.findall("collision")):
-            mesh = _geometry(elem.find("geometry"), path, reads, digest, warnings, sdf=False)
-            if mesh is None:
-                continue
-            mesh.apply_transform(frames[name] @ urdf_origin(elem, path))
-            pieces.append(CollisionPiece(name, elem.get("name") or f"{name}_collision_{k}",
-                                         MeshData(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64))))
-
-    out = []
-    for j, kind, lo, hi in movable:
-        name, child = j.get("name"), j.find("child").get("link")
+        reason = _unusable(j, path)
+        child = j.find("child").get("link")
         moving = _subtree(child, children)
-        if not any(p.link in moving for p in pieces):
-            raise AssetError(f"{path}: joint {name!r} moves link {child!r}, which has no collision geometry "
-                             "(nothing there to push or pull)")
-        q0 = q0s[name]
+        if not reason and not moving & links_with_geometry:
+            reason = f"it moves link {child!r}, which has no collision geometry (nothing there to push or pull)"
+        if reason:
+            skipped.append(f"{name}: {reason}")
+            continue
+        lo, hi = _limits(j)
+        q0 = initial_position(j)
         # the axis and pivot are the joint frame's before its own motion, which leaves both where they are
-        t = joint_frames[name]
+        t = frames[j.find("parent").get("link")] @ urdf_origin(j, path)
         direction = 1.0 if hi - q0 >= q0 - lo else -1.0
-        out.append(JointModel(name=name, type=kind, axis=_t(t[:3, :3] @ axes[name]), pivot=_t(t[:3, 3]),
+        out.append(JointModel(name=name, type=kind, axis=_t(t[:3, :3] @ joint_axis(j, path)), pivot=_t(t[:3, 3]),
                               lower=float(lo), upper=float(hi), parent=j.find("parent").get("link"), child=child,
                               q0=q0, open_direction=direction, moving=tuple(sorted(moving))))
-    if not out:
-        raise AssetError(f"{path}: no revolute or prismatic joint with limits: nothing to open or close"
-                         + (f" ({'; '.join(skipped)})" if skipped else ""))
-    for w in warnings:
-        (logger or _LOG).info("%s: %s", path.name, w)
-    return Articulation(path=str(path), root=tops[0], joints=tuple(out), pieces=tuple(pieces), frames=frames,
-                        skipped=tuple(skipped))
+    return tuple(out), tuple(skipped)
+
+
+def _unusable(j, path) -> str:
+    """Why a revolute or prismatic joint element cannot move a part ("" if it can)."""
+    if not np.any(joint_axis(j, path)):
+        return "zero or non-finite axis"
+    lim = _limits(j)
+    if j.find("limit") is None:
+        return f"{j.get('type')} joint without <limit>: it needs lower and upper limits"
+    if lim is None or not all(np.isfinite(lim)):
+        return "non-finite or unreadable limits"
+    lo, hi = lim
+    if hi < lo:
+        return f"inverted limits: lower {lo} > upper {hi}"
+    if hi - lo < MIN_RANGE:
+        return f"zero range [{lo}, {hi}]: the part cannot move"
+    return ""
+
+
+def articulation_of(asset: Asset) -> Articulation:
+    """The movable parts of a loaded asset (module docstring).
+
+    Raises
+    ------
+    AssetError
+        The asset has no revolute or prismatic joint that can move a part.
+    """
+    if not asset.joints:
+        why = f" ({'; '.join(asset.skipped_joints)})" if asset.skipped_joints else ""
+        raise AssetError(f"{asset.uri}: no revolute or prismatic joint with limits: nothing to open or close{why}")
+    pieces = tuple(CollisionPiece(link, name, mesh)
+                   for link, name, mesh in zip(asset.part_links, asset.part_names, asset.collision_parts))
+    return Articulation(name=asset.name, joints=asset.joints, pieces=pieces, skipped=asset.skipped_joints)
+
+
+def load_articulation(uri: str, roots: AssetRoots = ANY, limits: LoadLimits = LoadLimits(),
+                      logger: Optional[logging.Logger] = None) -> Articulation:
+    """:func:`articulation_of` the asset at ``uri``, loaded in this process (trusted files)."""
+    return articulation_of(load_asset(uri, logger, roots, limits))
 
 
 def _subtree(link: str, children: Dict[str, list]) -> set:
+    """``link`` and every link below it."""
     out, stack = set(), [link]
     while stack:
         name = stack.pop()

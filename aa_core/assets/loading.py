@@ -14,6 +14,8 @@ loaders, which crash on some files, run in :mod:`aa_core.assets.isolated`.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import itertools
 import logging
@@ -273,7 +275,7 @@ def _finish(path, name, fmt, surface, pieces, mass, com, scale, warnings, digest
 # Words that name no object: placeholders of exporters and templates, and the
 # folder names of common datasets ("google_16k/textured.obj" in YCB).
 PLACEHOLDER_WORDS = frozenset("""
-    robot object obj model models base body asset link part item mesh meshes urdf sdf
+    robot object obj model models base body asset link part item mesh meshes urdf sdf scene
     physics default unnamed untitled dump my test example sample new textured visual collision
     normalized google 16k 64k 512k tsdf poisson
 """.split())
@@ -464,7 +466,13 @@ def urdf_origin(elem, path) -> np.ndarray:
 
 
 def _link_frames(root: ET.Element, urdf_path: pathlib.Path) -> Tuple[dict, str]:
-    """Link name -> (4, 4) pose in the root link frame, all joints at zero."""
+    """Link name -> (4, 4) pose in the root link frame at the initial state, and the root link's name.
+
+    The initial state is every joint at 0, clipped into its limits where it
+    has readable ones (as PyBullet loads a URDF).
+    """
+    from aa_core.assets.articulation import initial_position, joint_axis, joint_motion
+
     links = [l.get("name") for l in root.findall("link")]
     if not links:
         raise AssetError(f"{urdf_path}: URDF has no <link>")
@@ -473,7 +481,8 @@ def _link_frames(root: ET.Element, urdf_path: pathlib.Path) -> Tuple[dict, str]:
         parent, child = j.find("parent"), j.find("child")
         if parent is None or child is None:
             raise AssetError(f"{urdf_path}: joint {j.get('name')!r} lacks parent or child")
-        children.setdefault(parent.get("link"), []).append((child.get("link"), urdf_origin(j, urdf_path)))
+        motion = joint_motion(j.get("type"), joint_axis(j, urdf_path), initial_position(j))
+        children.setdefault(parent.get("link"), []).append((child.get("link"), urdf_origin(j, urdf_path) @ motion))
     child_names = {c for cs in children.values() for c, _ in cs}
     roots = [l for l in links if l not in child_names]
     if len(roots) != 1:
@@ -503,6 +512,8 @@ class _Bodies:
 
     def __init__(self):
         self.visuals, self.collisions = [], []
+        # (link, element name) of each of visuals and collisions
+        self.visual_tags, self.collision_tags = [], []
         self.mass, self.weighted_com = 0.0, np.zeros(3)
 
     def add_mass(self, mass: float, at: np.ndarray, where: str) -> None:
@@ -515,14 +526,18 @@ class _Bodies:
         if not self.visuals and not self.collisions:
             raise AssetError(f"{path}: {fmt.upper()} holds no visual or collision geometry")
         surface = trimesh.util.concatenate(self.visuals or self.collisions)
-        pieces = []
-        for mesh in (self.collisions or self.visuals):
-            pieces.extend(_convex_pieces(mesh, path.name, warnings))
+        pieces, tags = [], []
+        for mesh, tag in zip(*((self.collisions, self.collision_tags) if self.collisions
+                               else (self.visuals, self.visual_tags))):
+            own = _convex_pieces(mesh, path.name, warnings)
+            pieces.extend(own)
+            tags.extend([tag] * len(own))
         if not self.collisions:
             warnings.append("no <collision> geometry: convex pieces built from the visual meshes")
         com = self.weighted_com / self.mass if self.mass > 0 else None
-        return _finish(path, name, fmt, surface, pieces, self.mass if self.mass > 0 else None, com, 1.0,
-                       warnings, digest)
+        asset = _finish(path, name, fmt, surface, pieces, self.mass if self.mass > 0 else None, com, 1.0,
+                        warnings, digest)
+        return dataclasses.replace(asset, part_links=tuple(t[0] for t in tags), part_names=tuple(t[1] for t in tags))
 
 
 def _gather(links, link_pose, geometry, local_pose, mass_text, path) -> _Bodies:
@@ -534,12 +549,15 @@ def _gather(links, link_pose, geometry, local_pose, mass_text, path) -> _Bodies:
     bodies = _Bodies()
     for link in links:
         t_link = link_pose(link)
-        for tag, out in (("visual", bodies.visuals), ("collision", bodies.collisions)):
-            for elem in link.findall(tag):
+        name = link.get("name") or ""
+        for tag, out, tags in (("visual", bodies.visuals, bodies.visual_tags),
+                               ("collision", bodies.collisions, bodies.collision_tags)):
+            for k, elem in enumerate(link.findall(tag)):
                 mesh = geometry(elem.find("geometry"))
                 if mesh is not None:
                     mesh.apply_transform(t_link @ local_pose(elem))
                     out.append(mesh)
+                    tags.append((name, elem.get("name") or f"{name}_{tag}_{k}"))
         inertial = link.find("inertial")
         if inertial is not None and inertial.find("mass") is not None:
             m = _floats(mass_text(inertial), 1, f"{path}: mass", "0")[0]
@@ -551,14 +569,18 @@ def _load_urdf(path: pathlib.Path, reads: _Reads, log: logging.Logger) -> Asset:
     root, digest = _parse_xml(path, reads, "URDF")
     if root.tag != "robot":
         raise AssetError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    from aa_core.assets.articulation import urdf_joints
+
     frames, _ = _link_frames(root, path)
     warnings: List[str] = []
     if root.findall("joint"):
-        warnings.append("articulated URDF: geometry taken at the zero joint configuration")
+        warnings.append("articulated URDF: geometry taken at the initial state (every joint at 0, within its limits)")
     bodies = _gather(root.findall("link"), lambda link: frames[link.get("name")],
                      lambda g: _geometry(g, path, reads, digest, warnings, sdf=False),
                      lambda e: urdf_origin(e, path), lambda i: i.find("mass").get("value"), path)
-    return bodies.asset(path, asset_name(root.get("name"), path, reads.roots), "urdf", warnings, digest)
+    asset = bodies.asset(path, asset_name(root.get("name"), path, reads.roots), "urdf", warnings, digest)
+    joints, skipped = urdf_joints(root, path, frames, set(asset.part_links))
+    return dataclasses.replace(asset, joints=joints, skipped_joints=skipped)
 
 
 def _sdf_pose(elem, path) -> np.ndarray:

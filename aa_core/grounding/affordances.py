@@ -31,7 +31,9 @@ from aa_core.schema import AffordanceRegion, Asset, Keypoint, Part
 from aa_core.se3 import unit
 from aa_core.grounding.symmetry import canonical_sign
 
-AFFORDANCES = ("grasp-for-use", "grasp-for-stability", "support", "opening", "hook-able loop")
+AFFORDANCES = ("grasp-for-use", "grasp-for-stability", "support", "opening", "hook-able loop",
+               # the movable parts of articulated assets (aa_core.grounding.articulated)
+               "grasp-for-opening", "push-to-close", "edge-for-opening")
 
 
 def affordance_skills(affordance: str) -> Tuple[str, ...]:

@@ -18,6 +18,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from aa_core.grounding.articulated import articulated_grounding
 from aa_core.grounding.affordances import affordance_regions, affordance_skills, keypoints
 from aa_core.grounding.anchoring import AnchorLabels
 from aa_core.errors import ConfigError
@@ -112,6 +113,9 @@ def ground(asset: Asset, cfg: GroundingConfig = GroundingConfig(), backend=None,
         part_views=tuple(tuple(highlight(v, p) for v in cloud.views[:cfg.cloud.views]) for p in parts))
     language = backend.describe(request)
     anchors = make_anchors(asset, parts, regions, kps, language)
+    moving, moving_regions = articulated_grounding(asset)
+    anchors += moving
+    regions = list(regions) + moving_regions
     return Grounding(cloud=cloud, labels=labels, parts=tuple(parts), keypoints=tuple(kps),
                      regions=tuple(regions), symmetries=tuple(symmetries), language=language,
                      anchors=tuple(anchors))
@@ -171,6 +175,11 @@ def anchor_labels(anchors: Sequence[Anchor], parts: Sequence[Part], points: np.n
     Cloud points of parts whose anchor does not take ``skill`` are labelled -1,
     so contacts there fall to the nearest compatible part.
     """
+    moving = [a for a in anchors if a.kind == "movable_part" and skill in a.skills]
+    if moving:
+        # a skill on movable parts acts on whole links; its generator knows their pieces
+        return AnchorLabels(tuple(a.anchor_id for a in moving), tuple(a.affordance for a in moving),
+                            piece_labels=np.zeros(0, dtype=np.int64))
     by_label = {a.label: a for a in anchors if a.kind == "part" and skill in a.skills}
     usable = [(p.part_id, by_label[p.label]) for p in parts if p.label in by_label]
     if not usable:

@@ -139,6 +139,10 @@ def segment_parts(asset: Asset, points: np.ndarray, normals: np.ndarray,
         No revolved body and no usable collision pieces to decompose into.
     """
     points, normals = check_cloud(points, normals)
+    if asset.joints and len(asset.part_links) == len(asset.collision_parts):
+        # an articulated asset's parts are its links: each moves as one
+        labels, names = _link_parts(asset, points)
+        return labels, _make_parts(asset, points, labels, names)
     rng = np.random.default_rng(seed)
     eps = cloud_tolerance(points)
     tree = cKDTree(points)
@@ -536,6 +540,19 @@ def _decomposition_parts(asset: Asset, points: np.ndarray) -> Tuple[np.ndarray, 
         labels[comp == old] = new
     names = ["body"] if len(order) == 1 else [f"piece_{k}" for k in range(len(order))]
     return labels, names
+
+
+def _link_parts(asset: Asset, points: np.ndarray) -> Tuple[np.ndarray, List[str]]:
+    """Labels and names (the link names) of an articulated asset's links, the one with most points first."""
+    keep = [k for k, p in enumerate(asset.collision_parts) if len(p.faces) >= 4]
+    solid = ConvexSolid([asset.collision_parts[k] for k in keep])
+    depth = np.stack([np.abs(solid.signed_depth(points, j)) for j in range(len(keep))])
+    link_of = np.array([asset.part_links[k] for k in keep])
+    owner = link_of[np.argmin(depth, axis=0)]
+    names, counts = np.unique(owner, return_counts=True)
+    order = list(names[np.argsort(-counts, kind="stable")])
+    index = {name: k for k, name in enumerate(order)}
+    return np.array([index[o] for o in owner], dtype=np.int64), [str(n) for n in order]
 
 
 def _merge_pieces(solid: ConvexSolid, pieces: Sequence) -> List[List[int]]:

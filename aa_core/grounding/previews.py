@@ -21,7 +21,9 @@ PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40]
                     [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]],
                    dtype=np.uint8)
 AFFORDANCE_COLOURS = {"grasp-for-use": (214, 39, 40), "grasp-for-stability": (31, 119, 180),
-                      "support": (127, 127, 127), "opening": (44, 160, 44), "hook-able loop": (255, 127, 14)}
+                      "support": (127, 127, 127), "opening": (44, 160, 44), "hook-able loop": (255, 127, 14),
+                      "grasp-for-opening": (148, 103, 189), "push-to-close": (23, 190, 207),
+                      "edge-for-opening": (188, 189, 34)}
 MAX_DRAWN = 40      # retained candidates drawn per skill
 
 
@@ -34,7 +36,8 @@ def write_previews(out_dir, asset: Asset, points: np.ndarray, labels: np.ndarray
                    keypoints: Sequence[Keypoint], regions: Sequence[AffordanceRegion],
                    sketches: Sequence[Tuple[str, Sequence[Sequence[np.ndarray]]]],
                    views: int = 8) -> List[pathlib.Path]:
-    """Write views.png, parts.png, affordances.png and candidates.png; returns their paths.
+    """Write views.png, parts.png, affordances.png and candidates.png (and joints.png for an
+    articulated asset); returns their paths.
 
     ``sketches`` holds, per skill, its name and each retained candidate's
     drawing (polylines, each (k, 3) float in the asset frame; see
@@ -49,6 +52,8 @@ def write_previews(out_dir, asset: Asset, points: np.ndarray, labels: np.ndarray
         "affordances.png": [_affordances(v, regions, keypoints) for v in shots],
         "candidates.png": [_candidates(v, sketches) for v in shots],
     }
+    if asset.joints:
+        pictures["joints.png"] = [_joints(v, asset, parts) for v in shots]
     legends = {
         "parts.png": [(p.label, tuple(int(c) for c in PALETTE[p.part_id % len(PALETTE)])) for p in parts],
         "affordances.png": [(a, AFFORDANCE_COLOURS.get(a, (0, 0, 0)))
@@ -56,6 +61,8 @@ def write_previews(out_dir, asset: Asset, points: np.ndarray, labels: np.ndarray
         "candidates.png": [(f"{skill}: {min(len(drawings), MAX_DRAWN)} of {len(drawings)} retained",
                             tuple(int(c) for c in PALETTE[k % len(PALETTE)]))
                            for k, (skill, drawings) in enumerate(sketches)],
+        "joints.png": [(f"{j.name}: {j.type} [{j.lower:.2f}, {j.upper:.2f}] {'rad' if j.type == 'revolute' else 'm'}",
+                        tuple(int(c) for c in PALETTE[k % len(PALETTE)])) for k, j in enumerate(asset.joints)],
     }
     written = []
     for name, images in pictures.items():
@@ -174,6 +181,40 @@ def _candidates(view: View, sketches: Sequence[Tuple[str, Sequence[Sequence[np.n
                     continue
                 pts = np.round(np.stack([u, v], axis=1)).astype(np.int32)
                 cv2.polylines(img, [pts], False, colour, 1, cv2.LINE_AA)
+    return img
+
+
+def _joints(view: View, asset: Asset, parts: Sequence[Part]) -> np.ndarray:
+    """Each movable part tinted in its joint's colour, the joint's axis through its pivot, and the path
+    of the part's centre over the joint's range (a dot at the initial state)."""
+    img = view.rgb.astype(np.float64)
+    drawn = []
+    for k, j in enumerate(asset.joints):
+        colour = PALETTE[k % len(PALETTE)].astype(np.float64)
+        own = [p for p in parts if p.label in j.moving]
+        faces = np.concatenate([np.asarray(p.face_indices, dtype=np.int64) for p in own]) if own else []
+        on = np.isin(view.face_ids, faces) & view.mask
+        img[on] = 0.5 * img[on] + 0.5 * colour
+        if own:
+            centre = np.average([p.center for p in own], axis=0, weights=[max(p.point_count, 1) for p in own])
+            size = max(max(p.extent) for p in own)
+        else:
+            centre, size = np.asarray(j.pivot), 0.1
+        axis = np.asarray(j.axis) * 0.6 * size
+        qs = np.linspace(j.lower, j.upper, 24)
+        path = np.array([j.motion(q)[:3, :3] @ centre + j.motion(q)[:3, 3] for q in qs])
+        drawn.append((tuple(int(c) for c in colour), np.array([j.pivot - axis, j.pivot + axis]), path,
+                      j.motion(j.q0)[:3, :3] @ centre + j.motion(j.q0)[:3, 3]))
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    for colour, axis, path, start in drawn:
+        for line, width in ((axis, 2), (path, 1)):
+            u, v, z = project(view, line)
+            if np.all(z > 0):
+                cv2.polylines(img, [np.round(np.stack([u, v], axis=1)).astype(np.int32)], False, colour, width,
+                              cv2.LINE_AA)
+        u, v, z = project(view, start[None])
+        if z[0] > 0:
+            cv2.circle(img, (int(round(u[0])), int(round(v[0]))), 3, colour, -1, cv2.LINE_AA)
     return img
 
 

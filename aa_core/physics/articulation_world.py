@@ -1,7 +1,11 @@
 """A floating parallel-jaw gripper opening and closing the parts of an articulated URDF in PyBullet.
 
-The articulated body is loaded from its URDF with a fixed base at the asset
-frame. Its links get mass properties from their collision geometry at
+The articulated body is built from the articulation alone (the asset's
+collision pieces by link and its movable joints; :func:`body_urdf`), with a
+fixed base at the asset frame: one PyBullet link per movable joint, holding
+every piece that joint moves and no deeper joint does, so links joined by
+fixed joints are one body, as they move as one. Its links get mass
+properties from their collision geometry at
 :attr:`ArticulationProtocol.density`, each piece solid up to a wall of
 :data:`SHELL` and hollow beyond (generated furniture often carries a
 placeholder mass and a unit inertia, which would make a door weigh like a
@@ -34,9 +38,9 @@ import pybullet as p
 import trimesh
 
 from aa_core.assets.articulation import Articulation, JointModel
-from aa_core.assets.loading import referenced_path
 from aa_core.embodiment import Embodiment
 from aa_core.errors import SimulationError
+from aa_core.physics.articulation_protocol import ArticulationProtocol
 from aa_core.physics.hand_world import GRAVITY, HandWorld, convex_inertia
 from aa_core.se3 import matrix_to_quat
 
@@ -47,26 +51,9 @@ LOCK_FORCE = 1.0e5
 SHELL = 0.01
 # m the hand may start inside the articulated body
 PENETRATION_TOL = 0.005
-FAILURES = ("penetration_at_start", "contact_lost", "not_reached")
-
-
-@dataclass(frozen=True)
-class ArticulationProtocol:
-    """Numbers of an articulation trial; lengths in m, forces in N (N m for revolute friction).
-
-    Starting values: once the articulation skill reads an embodiment block, every one comes from there.
-    """
-
-    density: float = 600.0
-    joint_friction: float = 0.3
-    joint_damping: float = 0.5
-    pregrasp_distance: float = 0.10
-    approach_steps: int = 80
-    close_steps: int = 40
-    motion_steps: int = 160
-    settle_steps: int = 30
-    pull_force: float = 150.0
-    pass_fraction: float = 0.95
+# m the hand may sink into the body while it pulls or pushes (a finger driven through a board)
+PENETRATION_MOTION_TOL = 0.01
+FAILURES = ("penetration_at_start", "penetration", "contact_lost", "not_reached")
 
 
 @dataclass(frozen=True)
@@ -77,48 +64,81 @@ class ArticulationVerdict:
     progress: float         # (q_T - start) / (q* - start): 1 reached the target, < 0 went the other way
     contact_kept: bool
     steps: int
+    max_force: float = 0.0  # N, largest force of the gripper's carrier while following the waypoints
 
 
-def inertial_urdf(art: Articulation, density: float) -> str:
-    """The URDF of ``art`` with each link's ``<inertial>`` computed from its collision pieces at ``density``.
+def _body_of(art: Articulation) -> Dict[str, str]:
+    """Link name -> the movable joint whose body it rides on ("" for the fixed base)."""
+    out: Dict[str, str] = {}
+    # the deepest joint wins: a drawer inside a door rides on the drawer's joint
+    for j in sorted(art.joints, key=lambda j: -len(j.moving)):
+        for link in j.moving:
+            out[link] = j.name
+    return out
 
-    Mesh references become absolute paths, so the result loads from any folder.
+
+def body_urdf(art: Articulation, density: float, folder: pathlib.Path) -> str:
+    """A URDF of ``art``'s bodies (module docstring), its piece meshes written to ``folder``.
+
+    Every body's frame sits at its joint's pivot with the asset frame's
+    orientation (the base's at the asset origin), and every joint's zero is
+    the initial state ``q0``: PyBullet's joint position is ``q - q0``.
     """
-    source = pathlib.Path(art.path)
-    root = ET.parse(source).getroot()
-    for mesh in root.iter("mesh"):
-        mesh.set("filename", str(referenced_path(mesh.get("filename", ""), source).resolve()))
-    for link in root.findall("link"):
-        name = link.get("name")
-        pieces = [trimesh.Trimesh(piece.mesh.vertices, piece.mesh.faces, process=False).convex_hull
-                  for piece in art.pieces_of([name])]
-        old = link.find("inertial")
-        if old is not None:
-            link.remove(old)
-        if not pieces:
-            continue
-        world_to_link = np.linalg.inv(art.frames[name])
-        for pc in pieces:
-            pc.apply_transform(world_to_link)
-        volume = sum(max(float(pc.volume), 0.0) for pc in pieces)
-        # a thick piece is a hollow shell (a refrigerator door, an oven front), a thin one a solid board
-        material = sum(min(max(float(pc.volume), 0.0), float(pc.area) * SHELL) for pc in pieces)
-        mass = max(density * material, 1e-3)
-        com = (sum(pc.volume * np.asarray(pc.center_mass) for pc in pieces) / volume if volume > 1e-12
-               else np.mean(np.vstack([pc.vertices for pc in pieces]), axis=0))
-        moments, axes = convex_inertia(pieces, mass, com)
-        rpy = trimesh.transformations.euler_from_matrix(axes, "sxyz")
-        inertial = ET.SubElement(link, "inertial")
-        ET.SubElement(inertial, "origin", xyz=" ".join(map(repr, map(float, com))),
-                      rpy=" ".join(map(repr, map(float, rpy))))
-        ET.SubElement(inertial, "mass", value=repr(float(mass)))
-        ET.SubElement(inertial, "inertia", ixx=repr(float(moments[0])), iyy=repr(float(moments[1])),
-                      izz=repr(float(moments[2])), ixy="0", ixz="0", iyz="0")
+    body_of = _body_of(art)
+    bodies = {"": "base"} | {j.name: f"body_{k}" for k, j in enumerate(art.joints)}
+    origin = {"": np.zeros(3)} | {j.name: np.asarray(j.pivot, float) for j in art.joints}
+    root = ET.Element("robot", name=art.name or "articulated")
+    links = {key: ET.SubElement(root, "link", name=name) for key, name in bodies.items()}
+    pieces: Dict[str, list] = {key: [] for key in bodies}
+    for k, pc in enumerate(art.pieces):
+        key = body_of.get(pc.link, "")
+        mesh = trimesh.Trimesh(pc.mesh.vertices - origin[key], pc.mesh.faces, process=False).convex_hull
+        path = folder / f"piece_{k}.obj"
+        mesh.export(path)
+        collision = ET.SubElement(links[key], "collision", name=pc.name)
+        ET.SubElement(ET.SubElement(collision, "geometry"), "mesh", filename=str(path))
+        pieces[key].append(mesh)
+    for key, own in pieces.items():
+        if own:
+            _inertial(links[key], own, density)
+    for j in art.joints:
+        parent = body_of.get(j.parent, "")
+        joint = ET.SubElement(root, "joint", name=j.name, type=j.type)
+        ET.SubElement(joint, "parent", link=bodies[parent])
+        ET.SubElement(joint, "child", link=bodies[j.name])
+        ET.SubElement(joint, "origin", xyz=" ".join(map(repr, map(float, origin[j.name] - origin[parent]))),
+                      rpy="0 0 0")
+        ET.SubElement(joint, "axis", xyz=" ".join(map(repr, map(float, j.axis))))
+        ET.SubElement(joint, "limit", lower=repr(j.lower - j.q0), upper=repr(j.upper - j.q0), effort="1000",
+                      velocity="10")
+    # PyBullet's URDF reader fails on very long lines (a 30 kB one-line file of 200 pieces)
+    ET.indent(root)
     return ET.tostring(root, encoding="unicode")
 
 
+def _inertial(link: ET.Element, pieces: Sequence[trimesh.Trimesh], density: float) -> None:
+    volume = sum(max(float(pc.volume), 0.0) for pc in pieces)
+    # a thick piece is a hollow shell (a refrigerator door, an oven front), a thin one a solid board
+    material = sum(min(max(float(pc.volume), 0.0), float(pc.area) * SHELL) for pc in pieces)
+    mass = max(density * material, 1e-3)
+    com = (sum(pc.volume * np.asarray(pc.center_mass) for pc in pieces) / volume if volume > 1e-12
+           else np.mean(np.vstack([pc.vertices for pc in pieces]), axis=0))
+    moments, axes = convex_inertia(pieces, mass, com)
+    rpy = trimesh.transformations.euler_from_matrix(axes, "sxyz")
+    inertial = ET.SubElement(link, "inertial")
+    ET.SubElement(inertial, "origin", xyz=" ".join(map(repr, map(float, com))),
+                  rpy=" ".join(map(repr, map(float, rpy))))
+    ET.SubElement(inertial, "mass", value=repr(float(mass)))
+    ET.SubElement(inertial, "inertia", ixx=repr(float(moments[0])), iyy=repr(float(moments[1])),
+                  izz=repr(float(moments[2])), ixy="0", ixz="0", iyz="0")
+
+
 class ArticulationWorld(HandWorld):
-    """One floating gripper of ``emb`` and one articulated body (:meth:`set_articulation`)."""
+    """One floating gripper of ``emb`` and one articulated body (:meth:`set_articulation`).
+
+    ``emb.validation`` gives the hand's friction, time step and open fingers (the articulation
+    skill's view passes ``protocol`` there too).
+    """
 
     def __init__(self, emb: Embodiment, protocol: ArticulationProtocol, logger: logging.Logger):
         super().__init__(emb, [PARK], logger)
@@ -127,6 +147,7 @@ class ArticulationWorld(HandWorld):
         self.body, self.art = -1, None
         self.joint_index: Dict[str, int] = {}
         self.link_index: Dict[str, int] = {}
+        self._count = 0
 
     def set_articulation(self, art: Articulation) -> None:
         """Load ``art`` (replacing the current one) with computed masses and joint friction."""
@@ -135,16 +156,21 @@ class ArticulationWorld(HandWorld):
         if self.body >= 0:
             p.removeBody(self.body, physicsClientId=cid)
             self.body, self.art = -1, None
-        urdf = self._tmp / f"{pathlib.Path(art.path).stem}_inertial.urdf"
-        urdf.write_text(inertial_urdf(art, self.protocol.density))
+        self._count += 1
+        folder = self._tmp / f"articulation_{self._count}"
+        folder.mkdir()
+        urdf = folder / "body.urdf"
+        urdf.write_text(body_urdf(art, self.protocol.density, folder))
         body = p.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
         if body < 0:
-            raise SimulationError(f"PyBullet could not load {art.path}")
+            raise SimulationError(f"PyBullet could not build the articulated body of {art.name}")
         self.body, self.art = body, art
         infos = [p.getJointInfo(body, i, physicsClientId=cid) for i in range(p.getNumJoints(body, physicsClientId=cid))]
         self.joint_index = {info[1].decode(): i for i, info in enumerate(infos)}
-        # a PyBullet link's index is that of the joint it is the child of
-        self.link_index = {info[12].decode(): i for i, info in enumerate(infos)}
+        # a PyBullet link's index is that of the joint it is the child of; an asset link, that of its body
+        body_of = _body_of(art)
+        self.link_index = {link: (self.joint_index[body_of[link]] if link in body_of else -1)
+                           for link in {pc.link for pc in art.pieces}}
         for link in [-1, *self.joint_index.values()]:
             p.changeDynamics(body, link, lateralFriction=self._v.lateral_friction, physicsClientId=cid)
         for j in art.joints:
@@ -157,20 +183,24 @@ class ArticulationWorld(HandWorld):
         start = start or {}
         for j in self.art.joints:
             i = self.joint_index[j.name]
-            p.resetJointState(self.body, i, start.get(j.name, j.q0), 0.0, physicsClientId=self.cid)
+            p.resetJointState(self.body, i, start.get(j.name, j.q0) - j.q0, 0.0, physicsClientId=self.cid)
             force = LOCK_FORCE if j.name in locked else self.protocol.joint_friction
             p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
                                     physicsClientId=self.cid)
 
     def q(self, joint: str) -> float:
-        return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0])
+        return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0]) + \
+            self.art.joint(joint).q0
 
     def run(self, joint: JointModel, target: float, contact: np.ndarray, waypoints: Sequence[np.ndarray],
-            grasp: bool = True, locked: Sequence[str] = (), start: Optional[float] = None) -> ArticulationVerdict:
+            grasp: bool = True, locked: Sequence[str] = (), start: Optional[float] = None,
+            approach_distance: Optional[float] = None) -> ArticulationVerdict:
         """One trial (module docstring): ``contact`` and ``waypoints`` are (4, 4) ee_link poses, asset frame.
 
         ``target`` is the joint position the waypoints are meant to reach from
-        ``start`` (default ``q0``; a closing trial starts with the part open).
+        ``start`` (default ``q0``; a closing trial starts with the part open);
+        the approach starts ``approach_distance`` back from the contact
+        (default the protocol's ``pregrasp_distance``).
         """
         self.require_open()
         if self.body < 0:
@@ -181,7 +211,7 @@ class ArticulationWorld(HandWorld):
         self.set_step(GRAVITY)
         approach = contact[:3, :3] @ np.asarray(g.approach_axis, float)
         pre = contact.copy()
-        pre[:3, 3] -= pr.pregrasp_distance * approach
+        pre[:3, 3] -= (pr.pregrasp_distance if approach_distance is None else approach_distance) * approach
         opening = self._v.finger_open
         hand.place(pre[:3, 3], matrix_to_quat(pre[:3, :3]), opening if grasp else 0.0)
         hand.move_target(pre[:3, 3], matrix_to_quat(pre[:3, :3]))
@@ -201,6 +231,7 @@ class ArticulationWorld(HandWorld):
                 self.step()
             steps += pr.close_steps
         path = [contact, *waypoints]
+        max_force = 0.0
         for k in range(1, pr.motion_steps + 1):
             x = k / pr.motion_steps * (len(path) - 1)
             i = min(int(x), len(path) - 2)
@@ -210,15 +241,36 @@ class ArticulationWorld(HandWorld):
             quat = matrix_to_quat(b[:3, :3] if s > 0.5 else a[:3, :3])
             hand.move_target(pos, quat, max_force=pr.pull_force)
             self.step()
+            max_force = max(max_force, float(np.linalg.norm(
+                p.getConstraintState(hand.constraint, physicsClientId=self.cid)[:3])))
+        sunk = hand.penetration(self.body) < -PENETRATION_MOTION_TOL
         for _ in range(pr.settle_steps):
             self.step()
         steps += pr.motion_steps + pr.settle_steps
+        if sunk:
+            return self._verdict(joint, start, target, True, "penetration", False, steps, grasp, max_force)
         moving = {self.link_index[name] for name in joint.moving if name in self.link_index}
         kept = any(pt[4] in moving and pt[3] in hand.fingers
                    for pt in p.getClosestPoints(hand.body, self.body, 0.002, physicsClientId=self.cid))
-        return self._verdict(joint, start, target, True, "", kept, steps, grasp)
+        return self._verdict(joint, start, target, True, "", kept, steps, grasp, max_force)
 
-    def _verdict(self, joint, start, target, ran, reason, kept, steps, grasp=True) -> ArticulationVerdict:
+    def held_step_rate(self, joint: JointModel, contact: np.ndarray, seconds: float) -> float:
+        """Raw steps/s with the fingers closed on the part at ``contact`` (the bench's bound)."""
+        self.reset_joints()
+        self.set_step(GRAVITY)
+        quat = matrix_to_quat(contact[:3, :3])
+        self.hand.place(contact[:3, 3], quat, self._v.finger_open)
+        self.hand.move_target(contact[:3, 3], quat)
+        self.hand.drive_fingers(0.0, self._v.finger_open / (0.5 * self.protocol.close_steps * self._v.time_step))
+        for _ in range(self.protocol.close_steps):
+            self.step()
+        try:
+            return self.steps_per_second(seconds)
+        finally:
+            self.hand.to_park(0.0)
+
+    def _verdict(self, joint, start, target, ran, reason, kept, steps, grasp=True,
+                 max_force=0.0) -> ArticulationVerdict:
         q = self.q(joint.name)
         wanted = target - start
         progress = (q - start) / wanted if abs(wanted) > 1e-12 else 0.0
@@ -229,4 +281,4 @@ class ArticulationWorld(HandWorld):
                 reason = "contact_lost"
         self.hand.to_park(0.0)
         return ArticulationVerdict(passed=not reason, failure_reason=reason, q_final=q, progress=float(progress),
-                                   contact_kept=bool(kept), steps=steps)
+                                   contact_kept=bool(kept), steps=steps, max_force=max_force)

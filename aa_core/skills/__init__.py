@@ -17,8 +17,9 @@ from aa_core.skills.grasp.skill import SKILL as _grasp
 from aa_core.skills.bi_grasp.skill import SKILL as _bi_grasp
 from aa_core.skills.dex_grasp.skill import SKILL as _dex_grasp
 from aa_core.skills.bi_dex_grasp.skill import SKILL as _bi_dex_grasp
+from aa_core.skills.articulation.skill import SKILL as _articulation
 
-REGISTRY: Dict[str, Skill] = {s.name: s for s in (_grasp, _bi_grasp, _dex_grasp, _bi_dex_grasp)}
+REGISTRY: Dict[str, Skill] = {s.name: s for s in (_grasp, _bi_grasp, _dex_grasp, _bi_dex_grasp, _articulation)}
 
 
 def implemented() -> Tuple[str, ...]:

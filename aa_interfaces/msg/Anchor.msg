@@ -5,6 +5,7 @@ string KIND_PART=part
 string KIND_KEYPOINT=keypoint
 string KIND_AFFORDANCE_REGION=affordance_region
 string KIND_SCENE_REGION=scene_region
+string KIND_MOVABLE_PART=movable_part  # a link a revolute or prismatic joint moves (articulated assets)
 
 string anchor_id
 string kind

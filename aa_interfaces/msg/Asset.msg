@@ -19,3 +19,9 @@ shape_msgs/Mesh surface
 shape_msgs/Mesh[] collision_parts
 
 string[] warnings          # what was repaired or skipped while loading
+
+# Articulated assets (URDFs with revolute or prismatic joints; empty otherwise).
+ArticulatedJoint[] joints
+string[] collision_part_links   # the link of each collision part (one entry per part)
+string[] collision_part_names   # the <collision> element each part comes from
+string[] skipped_joints         # joints that are no movable part, each with the reason

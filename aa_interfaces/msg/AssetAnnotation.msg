@@ -8,6 +8,7 @@ Keypoint[] keypoints
 AffordanceRegion[] regions
 Symmetry[] symmetries
 Anchor[] anchors
+ArticulatedJoint[] joints     # movable joints of an articulated asset (its movable_part anchors say more)
 # the fused multi-view cloud: x y z, normal_x/y/z, part (int32)
 sensor_msgs/PointCloud2 cloud
 float64 coverage             # fraction of mesh samples within coverage_eps of the cloud

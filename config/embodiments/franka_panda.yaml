@@ -8,7 +8,7 @@
     end_effectors:
       panda_hand:                          # the Panda hand as a floating parallel-jaw gripper
         kind: parallel_jaw
-        skills: [grasp, bi_grasp]          # bi_grasp: two copies of this hand
+        skills: [grasp, bi_grasp, articulation]  # bi_grasp: two copies of this hand
         # "pybullet_data://" resolves inside the installed pybullet_data package.
         urdf: pybullet_data://franka_panda/panda.urdf
         ee_link: panda_hand                  # link whose pose a grasp gives
@@ -84,6 +84,49 @@
           friction_cone_deg: 20.0              # max angle between closing axis and contact normals
           min_width: 0.004                     # thinner contact pairs are rejected
           width_margin: 0.005                  # required clearance on each side when open
+      articulation:                        # open and close movable parts of articulated URDFs (aa_core/skills/articulation)
+        validation:                            # one trial (aa_core/physics/articulation_world.py)
+          protocol: floating_gripper_articulation
+          lateral_friction: 2.0                # hand and articulated body
+          time_step: 0.004166666666666667      # 240 Hz
+          finger_open: 0.04                    # per-finger joint position at approach
+          density: 600.0                       # kg/m^3 of furniture (wood, 1 cm shells)
+          joint_friction: 0.3                  # N m (revolute) or N (prismatic) of Coulomb friction
+          joint_damping: 0.5                   # viscous, PyBullet's jointDamping
+          pregrasp_distance: 0.10              # approach start when a candidate gives none
+          approach_steps: 80
+          close_steps: 40                      # fingers closed in half of them (grasps only)
+          motion_steps: 160                    # following the waypoints
+          settle_steps: 30
+          pull_force: 150.0                    # N at most from the gripper's carrier
+          pass_fraction: 0.95                  # pass: |q_T - q_start| >= this x |q* - q_start|, right way
+        generation:                            # the grasp skill's antipodal sampler, on the handles
+          surface_samples: 20000
+          local_frame_k: 64
+          max_anchors: 800
+          nms_radius: 0.003
+          rolls: 16
+          friction_cone_deg: 20.0
+          min_width: 0.004
+          width_margin: 0.005
+        primitives:                            # aa_core/skills/articulation/config.py
+          open_fraction: 0.7                   # q* = q0 + 0.7 (q_open - q0)
+          close_overshoot: 0.05                # of the range past the closed limit, then clamped
+          approach_cone: 0.5                   # rad about the part's inward normal
+          push_inset: 0.04                     # m from the panel's edges
+          push_grid: 4                         # push points per panel side
+          edge_depth: 0.02                     # m the fingers reach over an edge
+          waypoints: 20
+          approach_min: 0.08                   # m back from the contact an approach starts
+          approach_max: 0.20
+          collision_checks: 6                  # waypoints per trajectory checked against the parts that stay
+        augmentation:
+          max_parents: 24                      # best validated trajectories per movable part
+          per_parent: 2
+          position_sigma: 0.01                 # m along the handle or panel
+          rotation_sigma: 0.15                 # rad about the approach
+          pull_sigma: 0.10                     # rad of pull direction tilt
+          range_scale: 0.85                    # joint change x U[0.85, 1.15], clipped to the limits
     # The full arm for rollouts (aa_rollout_node): the hand's URDF, ee_link and tcp_offset,
     # fixed at arm.base_* on a table whose top is the plane z = 0.
     arm:

@@ -88,10 +88,12 @@ def test_a_moving_parts_rigid_map_follows_the_joint_in_pybullet(suite):
             for j in art.joints:
                 index = joints[j.name][5]
                 q = j.target()
+                p.resetJointState(body, index, j.q0, physicsClientId=cid)
+                initial = _link_frame(body, index, cid)
                 p.resetJointState(body, index, q, physicsClientId=cid)
                 moved = _link_frame(body, index, cid)
                 p.resetJointState(body, index, j.q0, physicsClientId=cid)
-                np.testing.assert_allclose(j.motion(q) @ art.frames[j.child], moved, atol=1e-6)
+                np.testing.assert_allclose(j.motion(q) @ initial, moved, atol=1e-6)
                 if j.type == "revolute":
                     # the pivot stays, a point off the axis turns by q - q0
                     np.testing.assert_allclose(j.motion(q)[:3, 3] + j.motion(q)[:3, :3] @ j.pivot, j.pivot,
@@ -146,7 +148,7 @@ LID = '<collision><geometry><box size="0.4 0.4 0.01"/></geometry></collision>'
     ("revolute", "", '<limit lower="0" upper="1.5"/>', "link 'lid', which has no collision geometry"),
     ("revolute", LID, '<limit lower="0" upper="0"/>', r"zero range \[0.0, 0.0\]"),
     ("revolute", LID, '<limit lower="1" upper="-1"/>', "inverted limits: lower 1.0 > upper -1.0"),
-    ("prismatic", LID, "", "has no <limit>"),
+    ("prismatic", LID, "", "joint without <limit>"),
     ("continuous", LID, "", r"no revolute or prismatic joint with limits: nothing to open or close \(hinge: "
                             "continuous joint"),
     ("revolute", '<collision><geometry><mesh filename="lost.obj"/></geometry></collision>',
@@ -166,3 +168,14 @@ def test_a_lid_hinged_at_a_closed_limit_opens_towards_the_other(tmp_path):
     assert (j.q0, j.q_open, j.q_closed, j.open_direction) == (0.0, -2.0, 0.0, -1.0)
     assert j.pivot == pytest.approx((0.0, 0.2, 0.2)) and j.axis == pytest.approx((1.0, 0.0, 0.0))
     assert j.target() == pytest.approx(-1.4)
+
+
+def test_a_joint_that_cannot_move_a_part_is_skipped_beside_one_that_can(tmp_path):
+    path = tmp_path / "box.urdf"
+    good = URDF.format(kind="revolute", lid=LID, limit='<limit lower="0" upper="1.5"/>')
+    extra = ('<link name="flap">' + LID + '</link><joint name="stuck" type="revolute"><parent link="body"/>'
+             '<child link="flap"/><axis xyz="0 1 0"/><limit lower="0.5" upper="0.5"/></joint></robot>')
+    path.write_text(good.replace("</robot>", extra))
+    art = load_articulation(str(path))
+    assert [j.name for j in art.joints] == ["hinge"]
+    assert len(art.skipped) == 1 and art.skipped[0].startswith("stuck: zero range")

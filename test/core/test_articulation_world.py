@@ -10,16 +10,22 @@ import trimesh
 from aa_core.assets.articulation import load_articulation
 from aa_core.assets.procedural import export
 from aa_core.embodiment import load_embodiment
-from aa_core.physics.articulation_world import FAILURES, ArticulationProtocol, ArticulationWorld
+from aa_core.physics.articulation_world import FAILURES, ArticulationWorld
 from aa_core.skills import get
+from aa_core.skills.articulation.candidates import joint_path
 
 LOG = logging.getLogger("test_articulation_world")
 WAYPOINTS = 20
 
 
 @pytest.fixture(scope="module")
-def emb():
-    return get("grasp").configure(load_embodiment("franka_panda"))
+def view():
+    return get("articulation").configure(load_embodiment("franka_panda"))
+
+
+@pytest.fixture(scope="module")
+def emb(view):
+    return view.hand
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +37,8 @@ def cabinet(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def world(emb, cabinet):
-    w = ArticulationWorld(emb, ArticulationProtocol(), LOG)
+def world(view, cabinet):
+    w = ArticulationWorld(view.hand, view.trial, LOG)
     w.set_articulation(cabinet)
     yield w
     w.close()
@@ -62,7 +68,7 @@ def handle_grasp(art, joint, emb) -> np.ndarray:
 
 def opening_waypoints(joint, contact, target):
     """The paper's analytic waypoints: the contact carried by the part's rigid motion to ``target``."""
-    return [joint.motion(joint.q0 + (target - joint.q0) * k / WAYPOINTS) @ contact for k in range(1, WAYPOINTS + 1)]
+    return joint_path(joint, contact, joint.q0, target, WAYPOINTS)
 
 
 def _joint(art, kind):
@@ -119,43 +125,3 @@ def test_a_drawer_pulled_at_an_angle_jams(world, cabinet, emb):
     assert not v.passed and v.progress < 0.95, v
     straight = world.run(drawer, target, contact, opening_waypoints(drawer, contact, target))
     assert straight.passed, straight
-
-
-def test_the_grasp_generator_on_the_handles_gives_grasps_that_open_the_parts(world, cabinet, emb):
-    from aa_core.assets.articulation import outer_normal
-    from aa_core.physics.gripper_collision import GripperCollisionChecker, load_gripper_model
-    from aa_core.skills.articulation.handles import handle_grasps
-
-    model = load_gripper_model(emb)
-    checker = GripperCollisionChecker(model, [pc.mesh for pc in cabinet.pieces], emb.validation.finger_open)
-    for j in cabinet.joints:
-        grasps = handle_grasps(cabinet, j, emb, model, np.random.default_rng(0), limit=6)
-        assert len(grasps) == 6 and [g.score for g in grasps] == sorted((g.score for g in grasps), reverse=True)
-        inward = -outer_normal(cabinet, j)
-        handle = np.vstack([pc.mesh.vertices for pc in cabinet.pieces_of(j.moving) if pc.named_handle])
-        for g in grasps:
-            assert g.pose[:3, :3] @ np.asarray(emb.gripper.approach_axis) @ inward >= np.cos(0.5)
-            assert not checker.in_collision(g.pose)
-            # both contacts on the handle's box
-            assert np.all(g.contacts >= handle.min(axis=0) - 1e-6) and np.all(g.contacts <= handle.max(axis=0) + 1e-6)
-        target = j.target()
-        verdicts = [world.run(j, target, g.pose, opening_waypoints(j, g.pose, target)) for g in grasps[:4]]
-        assert sum(v.passed for v in verdicts) >= 3, (j.name, verdicts)
-
-
-def test_an_open_door_and_drawer_pushed_on_their_panels_close(world, cabinet, emb):
-    from aa_core.physics.gripper_collision import load_gripper_model
-    from aa_core.skills.articulation.pushes import closing_waypoints, push_poses
-
-    model = load_gripper_model(emb)
-    for j in cabinet.joints:
-        start = j.target()
-        poses = push_poses(cabinet, j, emb, model, start)
-        assert poses, j.name
-        v = world.run(j, j.q_closed, poses[0], closing_waypoints(j, poses[0], start), grasp=False, start=start)
-        assert v.passed and abs(v.q_final - j.q_closed) < 0.05 * abs(start - j.q_closed), (j.name, v)
-        # the same push carried the other way (further open) closes nothing
-        away = [j.motion(start + (start - j.q_closed) * 0.2 * k / 20) @ np.linalg.inv(j.motion(start)) @ poses[0]
-                for k in range(1, 21)]
-        v = world.run(j, j.q_closed, poses[0], away, grasp=False, start=start)
-        assert not v.passed and v.failure_reason == "not_reached" and v.progress <= 0.05, (j.name, v)

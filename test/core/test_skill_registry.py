@@ -79,17 +79,33 @@ def serving(name: str) -> str:
 HAND_ASSETS = {"dex_grasp": lambda: load_asset(str(DATA / "jenga" / "jenga.urdf")), "bi_dex_grasp": make_box}
 
 
+def _cabinet(folder):
+    from aa_core.assets.procedural import export
+
+    return load_asset(str(export("cabinet", 0, folder)))
+
+
 @pytest.fixture(scope="module")
-def worked(mug):
-    """Each skill's stages run on a small budget: mug for one hand, a 30 cm plate for two."""
+def worked(mug, tmp_path_factory):
+    """Each skill's stages run on a small budget: mug for one hand, a 30 cm plate for two, a cabinet for
+    the movable parts."""
+    from aa_core.grounding.anchoring import AnchorLabels
+    from aa_core.skills.articulation.generation import joint_anchor_id
+
     out = {}
     for name, skill in skills.REGISTRY.items():
         emb = skill.configure(load_embodiment(serving(name)))
         if name in HAND_ASSETS:
             asset = HAND_ASSETS[name]()
+        elif name == "articulation":
+            asset = _cabinet(tmp_path_factory.mktemp("cabinet"))
         else:
             asset = mug if skill.end_effectors == 1 else make_plate()
-        anchors = as_anchor_labels([f"{asset.asset_id}/part_{j}" for j in range(len(asset.collision_parts))])
+        if name == "articulation":
+            ids = tuple(joint_anchor_id(asset, j) for j in asset.joints)
+            anchors = AnchorLabels(ids, ("grasp-for-opening",) * len(ids), piece_labels=np.zeros(0, dtype=np.int64))
+        else:
+            anchors = as_anchor_labels([f"{asset.asset_id}/part_{j}" for j in range(len(asset.collision_parts))])
         generated, optimized, feasible, validated = run_stages(skill, emb, asset, anchors, 150, 4, LOG)
         out[name] = (skill, emb, generated, optimized, feasible, validated)
     return out

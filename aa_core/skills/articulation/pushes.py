@@ -6,19 +6,19 @@ outer face, inset ``inset`` from the face's edges; for a door or a lid only
 the half of the face far from the hinge is used (a push near the hinge needs
 a force the lever does not give). The hand approaches each point against
 the face's outward normal, fingers closed, the fingertips ``standoff`` off
-the face, and must be clear of the whole articulated body (as it stands at
-``start``) there and at the pregrasp. The closing waypoints carry the push
-pose with the part's rigid motion from ``start`` to the closed limit.
+the face. The closing waypoints carry the push pose with the part's rigid
+motion from ``start`` towards the closed limit; whether the hand is clear of
+the body there, at the pregrasp and along the way is the optimizer's check.
 """
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import List, Tuple
 
 import numpy as np
 
 from aa_core.assets.articulation import Articulation, JointModel, outer_normal, panel_piece
 from aa_core.embodiment import Embodiment
-from aa_core.physics.gripper_collision import GripperCollisionChecker, GripperModel
+from aa_core.physics.gripper_collision import GripperModel
 from aa_core.schema import MeshData
 from aa_core.skills.grasp.template import fingertip_reach
 
@@ -29,11 +29,10 @@ def _moved(mesh: MeshData, t: np.ndarray) -> MeshData:
 
 
 def push_poses(art: Articulation, joint: JointModel, emb: Embodiment, model: GripperModel, start: float,
-               inset: float = 0.04, grid: int = 4, standoff: float = 0.003,
-               pregrasp_distance: float = 0.10) -> List[np.ndarray]:
-    """ee_link poses (4, 4, asset frame) pushing ``joint``'s part, open at ``start``, towards closed.
+               inset: float, grid: int, standoff: float = 0.003) -> List[Tuple[np.ndarray, np.ndarray]]:
+    """(ee_link pose (4, 4), push point (3,)) pairs, asset frame, pushing ``joint``'s part, open at ``start``.
 
-    See the module docstring.
+    See the module docstring; at most ``grid`` x ``grid`` points, far ones from the hinge first.
     """
     open_t = joint.motion(start)
     panel = panel_piece(art.pieces_of(joint.moving)).mesh.vertices @ open_t[:3, :3].T + open_t[:3, 3]
@@ -55,26 +54,23 @@ def push_poses(art: Articulation, joint: JointModel, emb: Embodiment, model: Gri
     if joint.type == "revolute":
         # the pivot lies on the axis, which the door's own turn leaves in place
         lever = np.linalg.norm(np.cross(points - np.asarray(joint.pivot), a), axis=1)
-        points = points[lever >= 0.5 * lever.max()]
+        keep = lever >= 0.5 * lever.max()
+        points = points[keep][np.argsort(-lever[keep], kind="stable")]
     a_ee, c_ee = np.asarray(emb.gripper.approach_axis, float), np.asarray(emb.gripper.closing_axis, float)
     # closed fingers reach as far along the approach as open ones
     reach = fingertip_reach(model, emb)
     rot = np.stack([np.cross(u, -n), u, -n], axis=1) @ np.stack([np.cross(c_ee, a_ee), c_ee, a_ee], axis=1).T
-    pieces = [_moved(pc.mesh, open_t if pc.link in joint.moving else np.eye(4)) for pc in art.pieces]
-    checker = GripperCollisionChecker(model, pieces, 0.0)
     out = []
     for pt in points:
         pose = np.eye(4)
         pose[:3, :3] = rot
         pose[:3, 3] = pt + standoff * n - reach * (rot @ a_ee)
-        pre = pose.copy()
-        pre[:3, 3] += pregrasp_distance * n
-        if not (checker.in_collision(pose) or checker.in_collision(pre)):
-            out.append(pose)
+        out.append((pose, pt))
     return out
 
 
-def closing_waypoints(joint: JointModel, pose: np.ndarray, start: float, count: int = 20) -> Sequence[np.ndarray]:
-    """``pose`` carried with the part from ``start`` to its closed limit, ``count`` waypoints."""
-    back = np.linalg.inv(joint.motion(start))
-    return [joint.motion(start + (joint.q_closed - start) * k / count) @ back @ pose for k in range(1, count + 1)]
+def moved_pieces(art: Articulation, joint: JointModel, q: float) -> List[MeshData]:
+    """Every collision piece of ``art`` with ``joint`` at ``q`` (the others at ``q0``)."""
+    t = joint.motion(q)
+    moving = set(joint.moving)
+    return [_moved(pc.mesh, t) if pc.link in moving else pc.mesh for pc in art.pieces]
