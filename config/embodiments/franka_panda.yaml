@@ -115,7 +115,8 @@
           approach_cone: 0.5                   # rad about the part's inward normal
           push_inset: 0.04                     # m from the panel's edges
           push_grid: 4                         # push points per panel side
-          edge_depth: 0.02                     # m the fingers reach over an edge
+          edge_ajar: 0.25                      # an edge grasp starts this of the way to q*
+          edge_band: 0.03                      # m from the panel's outer edge its contacts may lie
           waypoints: 20
           approach_min: 0.08                   # m back from the contact an approach starts
           approach_max: 0.20

@@ -49,12 +49,12 @@ def run(skill, view, cabinet):
     world.close()
 
 
-def test_each_movable_part_gets_both_primitives_in_the_candidate_format(run, cabinet, view):
+def test_each_movable_part_gets_all_three_primitives_in_the_candidate_format(run, cabinet, view, skill):
     generated, _, _, _ = run
     assert len(generated) == BUDGET
     assert len({c.candidate_id for c in generated}) == BUDGET
     by = {(c.params.joint_names[0], c.sub_skill) for c in generated}
-    assert by == {(j.name, p) for j in cabinet.joints for p in ("open_by_handle", "close_by_push")}
+    assert by == {(j.name, p) for j in cabinet.joints for p in ("open_by_handle", "open_on_edge", "close_by_push")}
     joints = {j.name: j for j in cabinet.joints}
     for c in generated:
         j = joints[c.params.joint_names[0]]
@@ -67,6 +67,12 @@ def test_each_movable_part_gets_both_primitives_in_the_candidate_format(run, cab
             assert c.affordance == "grasp-for-opening" and len(c.params.contacts) == 2
             assert (start, target) == pytest.approx((j.q0, j.q0 + 0.7 * (j.q_open - j.q0)))
             assert 0 < c.params.widths[0] <= view.gripper.max_width
+        elif c.sub_skill == "open_on_edge":
+            # from ajar to q*, the fingers across the panel's board
+            assert c.affordance == "edge-for-opening" and len(c.params.contacts) == 2
+            ajar = j.q0 + view.primitives.edge_ajar * (j.target(0.7) - j.q0)
+            assert (start, target) == pytest.approx((ajar, j.target(0.7)))
+            assert 0 < c.params.widths[0] <= 0.03
         else:
             # a push starts where an opening ends and aims a little past the closed limit
             assert c.affordance == "push-to-close" and c.params.widths == (0.0,)
@@ -75,6 +81,9 @@ def test_each_movable_part_gets_both_primitives_in_the_candidate_format(run, cab
         assert view.primitives.approach_min <= value(c, "approach_distance") <= view.primitives.approach_max
     again = get("articulation").generate(cabinet, view, BUDGET, 0, None, LOG)
     assert [c.params.ee_poses for c in again] == [c.params.ee_poses for c in generated]
+    # the generator keeps no contact with the gripper in the body (the optimizer re-checks)
+    optimized = skill.optimize(generated, cabinet, view, skill.optimizer_model(view), LOG)
+    assert not [c for c in optimized if c.validation.failure_reason == "collision_at_contact"]
 
 
 def test_the_waypoints_are_the_parts_rigid_motion(run, cabinet):
@@ -92,7 +101,7 @@ def test_the_waypoints_are_the_parts_rigid_motion(run, cabinet):
         n = len(poses)
         labels = [w.label for w in c.trajectory]
         assert labels[:2] == ["pregrasp", "contact"] and labels[-1] == "release"
-        assert ("close" in labels) == (c.sub_skill == "open_by_handle")
+        assert ("close" in labels) == (c.sub_skill != "close_by_push")
         for k, t in enumerate(poses, 1):
             d = (k / n) * (target - start)
             if j.type == "revolute":
@@ -136,7 +145,7 @@ def test_most_feasible_candidates_open_or_close_their_part(run, cabinet):
             assert m["contact_kept"] == 1.0
         assert 0 < m["max_force"]
     assert {(c.params.joint_names[0], c.sub_skill) for c in passed} == \
-        {(j.name, p) for j in cabinet.joints for p in ("open_by_handle", "close_by_push")}
+        {(j.name, p) for j in cabinet.joints for p in ("open_by_handle", "open_on_edge", "close_by_push")}
 
 
 def test_passed_candidates_pass_again_in_a_fresh_world(skill, view, cabinet, run):

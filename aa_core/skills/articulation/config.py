@@ -29,8 +29,9 @@ class Primitives:
     joint's range) past the closed limit, clamped to it. ``approach_cone``
     (rad): a handle or edge grasp comes at the part's front within it.
     ``push_inset`` (m) keeps push points off the panel's edges, ``push_grid``
-    points per panel side; ``edge_depth`` (m) is how far the fingers reach
-    over an edge. ``waypoints`` per trajectory; an approach starts
+    points per panel side. An edge grasp starts with the part ``edge_ajar``
+    of the way to ``q*`` and closes the fingers within ``edge_band`` (m) of
+    the panel's outer edge. ``waypoints`` per trajectory; an approach starts
     ``approach_min``..``approach_max`` (m) back from the contact.
     ``collision_checks`` waypoints of each trajectory are checked against
     the parts that do not move with the gripper.
@@ -41,19 +42,22 @@ class Primitives:
     approach_cone: float
     push_inset: float
     push_grid: int
-    edge_depth: float
+    edge_ajar: float
+    edge_band: float
     waypoints: int
     approach_min: float
     approach_max: float
     collision_checks: int
 
     def __post_init__(self):
-        check_bounds(self, "primitives", ("open_fraction", "approach_cone", "push_inset", "edge_depth",
+        check_bounds(self, "primitives", ("open_fraction", "approach_cone", "push_inset", "edge_ajar", "edge_band",
                                           "approach_min"), 0.0, strict=True)
         check_bounds(self, "primitives", ("close_overshoot",), 0.0)
         check_bounds(self, "primitives", ("push_grid", "waypoints", "collision_checks"), 1)
         if self.open_fraction > 1.0:
             raise ConfigError(f"primitives.open_fraction must be in (0, 1], got {self.open_fraction}")
+        if self.edge_ajar >= 1.0:
+            raise ConfigError(f"primitives.edge_ajar must be in (0, 1), got {self.edge_ajar}")
         if self.approach_max < self.approach_min:
             raise ConfigError("primitives.approach_max must be >= approach_min")
 
