@@ -44,7 +44,7 @@ def part_names(anchors: Sequence[Anchor], parts: Sequence[Part], regions: Sequen
                keypoints: Sequence[Keypoint]) -> Dict[str, str]:
     """anchor_id -> name of the part it lies on, for VQA questions.
 
-    Part anchors are named by their part's label; affordance-region and
+    Part and movable-part anchors are named by their label (a movable part's: its link); affordance-region and
     keypoint anchors by the part their region or keypoint belongs to (ids as
     :func:`aa_core.grounding.ground.make_anchors` builds them: ``<prefix>/region/<region_id>``,
     ``<prefix>/keypoint/<keypoint_id>``). Anchors on no known part are left
@@ -55,7 +55,7 @@ def part_names(anchors: Sequence[Anchor], parts: Sequence[Part], regions: Sequen
     keypoint_part = {k.keypoint_id: k.part_id for k in keypoints}
     out: Dict[str, str] = {}
     for a in anchors:
-        if a.kind == "part":
+        if a.kind in ("part", "movable_part"):
             out[a.anchor_id] = a.label
             continue
         tail = a.anchor_id.rsplit("/", 1)[-1]

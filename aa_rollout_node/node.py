@@ -449,7 +449,7 @@ class RolloutNode(AANode):
                         r = res.rollout
                         rollouts.append(r)
                         successes += bool(r.success)
-                        self._record(bag, vqa, r, collection_id, plan.names, playback)
+                        self._record(bag, vqa, r, collection_id, plan.names, playback, plan.asset.joints)
                         if policy == "bank":
                             newly = tracker.record(r)
                             if newly:
@@ -481,7 +481,7 @@ class RolloutNode(AANode):
             result.message += f"; {len(errors)} episode(s) failed: " + "; ".join(errors[:5])
         self.get_logger().info(result.message)
 
-    def _record(self, bag, vqa, r, collection_id, names, playback: _Playback) -> None:
+    def _record(self, bag, vqa, r, collection_id, names, playback: _Playback, joints=()) -> None:
         """Record one rollout with its playback topics, write its VQA pairs, then publish it.
 
         Recording first (BagWriter flushes each message): a node killed at any
@@ -498,7 +498,7 @@ class RolloutNode(AANode):
                         *((qos.TF_TOPIC, tf, t) for t, tf in moving),
                         (qos.ROLLOUT_TOPIC, m, start)])
         if vqa is not None:
-            lines = vqa_lines(rollout_metrics.vqa_pairs(r, names), collection_id, r)
+            lines = vqa_lines(rollout_metrics.vqa_pairs(r, names, joints), collection_id, r)
             vqa.write("".join(line + "\n" for line in lines))
             vqa.flush()  # a collection cut short keeps the pairs of its finished episodes
         self._publish(self._rollout_pub.publish, m)

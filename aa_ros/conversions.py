@@ -390,6 +390,8 @@ def rollout_msg(r, stamp=None, collection_id: str = "") -> M.Rollout:
         raise ValueError(f"{what}: joint commands must have {width} values (joint_names)")
     if r.object_poses and len(r.object_poses) != len(r.times):
         raise ValueError(f"{what}: {len(r.times)} times for {len(r.object_poses)} object poses")
+    if r.part_positions and len(r.part_positions) != len(r.times):
+        raise ValueError(f"{what}: {len(r.times)} times for {len(r.part_positions)} part positions")
     m = M.Rollout()
     if stamp is not None:
         m.header.stamp = stamp
@@ -424,6 +426,8 @@ def rollout_msg(r, stamp=None, collection_id: str = "") -> M.Rollout:
     m.physics_steps = int(r.physics_steps)
     m.message = r.message
     m.object_poses = [pose_msg(p) for p in r.object_poses]
+    m.part_joint = r.part_joint
+    m.part_positions = [float(x) for x in r.part_positions]
     return m
 
 
@@ -446,6 +450,8 @@ def rollout_from_msg(m: M.Rollout):
                          f"for {len(points)} joint samples of {list(m.joint_samples.joint_names)}")
     if m.object_poses and len(m.object_poses) != len(points):
         raise ValueError(f"{what}: {len(m.object_poses)} object poses for {len(points)} joint samples")
+    if len(m.part_positions) and len(m.part_positions) != len(points):
+        raise ValueError(f"{what}: {len(m.part_positions)} part positions for {len(points)} joint samples")
     return Rollout(
         asset_id=m.asset_id, asset_uri=m.asset_uri, asset_name=m.asset_name, skill=m.skill,
         embodiment=m.embodiment, policy=m.policy, episode=m.episode, seed=m.seed, success=m.success,
@@ -457,6 +463,7 @@ def rollout_from_msg(m: M.Rollout):
         joint_positions=tuple(tuple(p.positions) for p in points),
         joint_commands=tuple(tuple(p.positions) for p in commands),
         object_poses=tuple(pose_from_msg(p) for p in m.object_poses),
+        part_joint=m.part_joint, part_positions=tuple(m.part_positions),
         randomization=metrics_from_msg(m.randomization),
         distractor_poses=tuple(pose_from_msg(p) for p in m.distractor_poses),
         attempt_log=tuple(RolloutAttempt(candidate_id=a.candidate_id, anchor_id=a.anchor_id, outcome=a.outcome,

@@ -13,7 +13,10 @@ class ArticulationProtocol:
     Lengths in m, forces in N (N m for revolute friction), ``density`` in
     kg/m^3, ``time_step`` in s; ``finger_open`` is the per-finger joint
     position of the open hand, ``lateral_friction`` that of the hand and
-    the articulated body.
+    the articulated body. A trial that passes is run again with every moving
+    part ``margin_scale`` times as heavy and with ``margin_scale`` times the
+    joint friction and damping; a candidate passes only if both do (1: no
+    re-test).
     """
 
     protocol: str
@@ -30,9 +33,11 @@ class ArticulationProtocol:
     settle_steps: int
     pull_force: float
     pass_fraction: float
+    margin_scale: float
 
     def __post_init__(self):
         check_bounds(self, "validation", ("lateral_friction", "time_step", "finger_open", "density",
                                           "pregrasp_distance", "approach_steps", "motion_steps", "pull_force",
                                           "pass_fraction"), 0.0, strict=True)
+        check_bounds(self, "validation", ("margin_scale",), 1.0)
         check_bounds(self, "validation", ("joint_friction", "joint_damping", "close_steps", "settle_steps"), 0.0)

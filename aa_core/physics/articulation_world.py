@@ -133,6 +133,64 @@ def _inertial(link: ET.Element, pieces: Sequence[trimesh.Trimesh], density: floa
                   izz=repr(float(moments[2])), ixy="0", ixz="0", iyz="0")
 
 
+class ArticulatedBody:
+    """``art`` built in PyBullet client ``cid`` (:func:`body_urdf`), its base fixed at ``position, quat``.
+
+    Every link has the protocol's lateral friction, every movable joint its
+    damping and, through a velocity motor at zero target, its friction.
+    """
+
+    def __init__(self, cid: int, art: Articulation, protocol: ArticulationProtocol, folder: pathlib.Path,
+                 position=(0.0, 0.0, 0.0), quat=(0.0, 0.0, 0.0, 1.0)):
+        self.cid, self.art, self.protocol = cid, art, protocol
+        urdf = folder / "body.urdf"
+        urdf.write_text(body_urdf(art, protocol.density, folder))
+        self.body = p.loadURDF(str(urdf), basePosition=list(position), baseOrientation=list(quat), useFixedBase=True,
+                               physicsClientId=cid)
+        if self.body < 0:
+            raise SimulationError(f"PyBullet could not build the articulated body of {art.name}")
+        body = self.body
+        infos = [p.getJointInfo(body, i, physicsClientId=cid) for i in range(p.getNumJoints(body, physicsClientId=cid))]
+        self.joint_index = {info[1].decode(): i for i, info in enumerate(infos)}
+        # a PyBullet link's index is that of the joint it is the child of; an asset link, that of its body
+        body_of = _body_of(art)
+        self.link_index = {link: (self.joint_index[body_of[link]] if link in body_of else -1)
+                           for link in {pc.link for pc in art.pieces}}
+        for link in [-1, *self.joint_index.values()]:
+            p.changeDynamics(body, link, lateralFriction=protocol.lateral_friction, physicsClientId=cid)
+        self._nominal = {i: p.getDynamicsInfo(body, i, physicsClientId=cid)[:3:2]
+                         for i in self.joint_index.values()}
+        self.load = 1.0
+        self.set_load(1.0)
+
+    def set_load(self, scale: float) -> None:
+        """Every moving link ``scale`` times as heavy (mass and inertia), joint friction and damping ``scale``
+        times the protocol's; the joints reset (the margin re-test of a passing trial)."""
+        self.load = float(scale)
+        for i, (mass, inertia) in self._nominal.items():
+            p.changeDynamics(self.body, i, mass=mass * scale, localInertiaDiagonal=[x * scale for x in inertia],
+                             jointDamping=self.protocol.joint_damping * scale, physicsClientId=self.cid)
+        self.reset_joints()
+
+    def reset_joints(self, locked: Sequence[str] = (), start: Optional[Dict[str, float]] = None) -> None:
+        """Every movable joint at its ``q0`` (or ``start``'s value), at rest, with friction; ``locked`` ones held."""
+        start = start or {}
+        for j in self.art.joints:
+            i = self.joint_index[j.name]
+            p.resetJointState(self.body, i, start.get(j.name, j.q0) - j.q0, 0.0, physicsClientId=self.cid)
+            force = LOCK_FORCE if j.name in locked else self.protocol.joint_friction * self.load
+            p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
+                                    physicsClientId=self.cid)
+
+    def q(self, joint: str) -> float:
+        """The joint's position in the asset's own terms (PyBullet's is ``q - q0``)."""
+        return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0]) + \
+            self.art.joint(joint).q0
+
+    def remove(self) -> None:
+        p.removeBody(self.body, physicsClientId=self.cid)
+
+
 class ArticulationWorld(HandWorld):
     """One floating gripper of ``emb`` and one articulated body (:meth:`set_articulation`).
 
@@ -144,7 +202,7 @@ class ArticulationWorld(HandWorld):
         super().__init__(emb, [PARK], logger)
         self.protocol = protocol
         self.hand = self.hands[0]
-        self.body, self.art = -1, None
+        self.body, self.art, self.articulated = -1, None, None
         self.joint_index: Dict[str, int] = {}
         self.link_index: Dict[str, int] = {}
         self._count = 0
@@ -152,45 +210,23 @@ class ArticulationWorld(HandWorld):
     def set_articulation(self, art: Articulation) -> None:
         """Load ``art`` (replacing the current one) with computed masses and joint friction."""
         self.require_open()
-        cid = self.cid
-        if self.body >= 0:
-            p.removeBody(self.body, physicsClientId=cid)
-            self.body, self.art = -1, None
+        if self.articulated is not None:
+            self.articulated.remove()
+            self.body, self.art, self.articulated = -1, None, None
         self._count += 1
         folder = self._tmp / f"articulation_{self._count}"
         folder.mkdir()
-        urdf = folder / "body.urdf"
-        urdf.write_text(body_urdf(art, self.protocol.density, folder))
-        body = p.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
-        if body < 0:
-            raise SimulationError(f"PyBullet could not build the articulated body of {art.name}")
-        self.body, self.art = body, art
-        infos = [p.getJointInfo(body, i, physicsClientId=cid) for i in range(p.getNumJoints(body, physicsClientId=cid))]
-        self.joint_index = {info[1].decode(): i for i, info in enumerate(infos)}
-        # a PyBullet link's index is that of the joint it is the child of; an asset link, that of its body
-        body_of = _body_of(art)
-        self.link_index = {link: (self.joint_index[body_of[link]] if link in body_of else -1)
-                           for link in {pc.link for pc in art.pieces}}
-        for link in [-1, *self.joint_index.values()]:
-            p.changeDynamics(body, link, lateralFriction=self._v.lateral_friction, physicsClientId=cid)
-        for j in art.joints:
-            p.changeDynamics(body, self.joint_index[j.name], jointDamping=self.protocol.joint_damping,
-                             physicsClientId=cid)
+        self.articulated = ArticulatedBody(self.cid, art, self.protocol, folder)
+        self.body, self.art = self.articulated.body, art
+        self.joint_index, self.link_index = self.articulated.joint_index, self.articulated.link_index
         self.reset_joints()
 
     def reset_joints(self, locked: Sequence[str] = (), start: Optional[Dict[str, float]] = None) -> None:
         """Every movable joint at its ``q0`` (or ``start``'s value), at rest, with friction; ``locked`` ones held."""
-        start = start or {}
-        for j in self.art.joints:
-            i = self.joint_index[j.name]
-            p.resetJointState(self.body, i, start.get(j.name, j.q0) - j.q0, 0.0, physicsClientId=self.cid)
-            force = LOCK_FORCE if j.name in locked else self.protocol.joint_friction
-            p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
-                                    physicsClientId=self.cid)
+        self.articulated.reset_joints(locked, start)
 
     def q(self, joint: str) -> float:
-        return float(p.getJointState(self.body, self.joint_index[joint], physicsClientId=self.cid)[0]) + \
-            self.art.joint(joint).q0
+        return self.articulated.q(joint)
 
     def run(self, joint: JointModel, target: float, contact: np.ndarray, waypoints: Sequence[np.ndarray],
             grasp: bool = True, locked: Sequence[str] = (), start: Optional[float] = None,

@@ -20,6 +20,7 @@ from collections import Counter
 from typing import Dict, List, Sequence
 
 from aa_core.rollout.types import Rollout
+from aa_core.schema import JointModel
 
 METRIC_NAMES = ("episodes", "successes", "executable_episodes", "exec_first", "exec_fallback", "data_success",
                 "traj_per_hour", "attempts_per_success", "wall_time")
@@ -53,6 +54,42 @@ def collection_metrics(rollouts: Sequence[Rollout], wall_time: float) -> Dict[st
         "attempts_per_success": ratio(attempts, successes),
         "wall_time": float(wall_time),
     }
+
+
+# where an articulation primitive takes hold of a part
+HOLD = {"grasp-for-opening": "at its handle", "edge-for-opening": "at its outer edge, fingers across the board",
+        "push-to-close": "on its outer panel, fingers closed"}
+
+
+def articulation_vqa(rollout: Rollout, joints: Sequence[JointModel]) -> List[dict]:
+    """The questions of an articulation rollout: which part moves, how, where it is held, how far it went."""
+    rid = f"{rollout.asset_id}/{rollout.policy}/{rollout.episode}"
+    joint = next((j for j in joints if j.name == rollout.part_joint), None)
+    part = joint.child if joint is not None else rollout.part_joint
+    name = rollout.asset_name
+
+    def qa(kind, question, answer):
+        return {"rollout": rid, "question_type": kind, "question": question, "answer": answer}
+
+    out = [qa("part", f"Which part of the {name} does the robot open?", part)]
+    if joint is not None:
+        axis = ", ".join(f"{x:.2f}" for x in joint.axis)
+        how = (f"it turns about a hinge (revolute joint {joint.name}, axis ({axis}) in the asset frame)"
+               if joint.type == "revolute" else
+               f"it slides along ({axis}) in the asset frame (prismatic joint {joint.name})")
+        out.append(qa("motion", f"How does the {part} of the {name} move?", how))
+    if rollout.candidate_id:
+        out.append(qa("contact", f"Where does the gripper take hold of the {part}?",
+                      HOLD.get(rollout.affordance, rollout.affordance or "unknown")))
+        out.append(qa("approach_side", f"From which side does the gripper approach the {part}?",
+                      rollout.approach_side))
+    if len(rollout.part_positions) >= 2:
+        moved = rollout.part_positions[-1] - rollout.part_positions[0]
+        amount = (f"{abs(math.degrees(moved)):.0f} degrees" if joint is not None and joint.type == "revolute"
+                  else f"{abs(moved) * 100:.1f} cm")
+        out.append(qa("extent", f"How far did the {part} move during the episode?", amount))
+    out.append(qa("success", f"Did the robot open the {part} of the {name}?", "yes" if rollout.success else "no"))
+    return out
 
 
 class DropTracker:
@@ -92,7 +129,7 @@ class DropTracker:
         return new
 
 
-def vqa_pairs(rollout: Rollout, part_names: Dict[str, str]) -> List[dict]:
+def vqa_pairs(rollout: Rollout, part_names: Dict[str, str], joints: Sequence[JointModel] = ()) -> List[dict]:
     """Robot-reasoning question/answer pairs about one rollout.
 
     Parameters
@@ -101,14 +138,20 @@ def vqa_pairs(rollout: Rollout, part_names: Dict[str, str]) -> List[dict]:
     part_names : dict
         Anchor id -> part name (from the asset's annotation); the anchor id
         itself is used for anchors not in it.
+    joints : sequence of JointModel
+        The asset's movable joints (articulation rollouts).
 
     Returns
     -------
     list of dict
         ``{"rollout", "question_type", "question", "answer"}`` for: which
         object, which part (when a candidate was executed), which approach
-        side (likewise), and did it succeed.
+        side (likewise), and did it succeed; for an articulation rollout
+        (:func:`articulation_vqa`) which part moves, how, where the gripper
+        takes hold of it, how far it opened and whether it did.
     """
+    if rollout.part_joint:
+        return articulation_vqa(rollout, joints)
     rid = f"{rollout.asset_id}/{rollout.policy}/{rollout.episode}"
     out = [{"rollout": rid, "question_type": "object",
             "question": "Which object is the robot asked to pick up?", "answer": rollout.asset_name}]

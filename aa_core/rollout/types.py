@@ -81,6 +81,10 @@ class Rollout:
     object_poses : tuple of Pose
         (k,) at the same samples, the world pose of the object's asset frame.
         Empty when not recorded; ``object_pose`` is then all that is known.
+    part_joint : str
+        Articulation rollouts: the joint of the part the robot moves ("" otherwise).
+    part_positions : tuple of float
+        (k,) at the same samples, that joint's position (rad or m); empty otherwise.
     randomization : tuple of (str, float)
         Scene parameters drawn for the episode (object_x, object_y,
         object_yaw, mass_scale, distractors, ...).
@@ -116,6 +120,8 @@ class Rollout:
     joint_positions: Tuple[Tuple[float, ...], ...] = ()
     joint_commands: Tuple[Tuple[float, ...], ...] = ()
     object_poses: Tuple[Pose, ...] = ()
+    part_joint: str = ""
+    part_positions: Tuple[float, ...] = ()
     randomization: Tuple[Tuple[str, float], ...] = ()
     distractor_poses: Tuple[Pose, ...] = ()
     attempt_log: Tuple[RolloutAttempt, ...] = ()

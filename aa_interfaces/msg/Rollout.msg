@@ -45,3 +45,5 @@ string message                          # human-readable summary (why it failed)
 trajectory_msgs/JointTrajectory joint_commands
 # World pose of the object's asset frame at each joint sample's time, joint_samples order.
 geometry_msgs/Pose[] object_poses
+string part_joint                       # articulation: the joint of the part moved, "" otherwise
+float64[] part_positions                # articulation: that joint's position (rad or m) per joint sample

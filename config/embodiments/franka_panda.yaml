@@ -100,6 +100,7 @@
           settle_steps: 30
           pull_force: 150.0                    # N at most from the gripper's carrier
           pass_fraction: 0.95                  # pass: |q_T - q_start| >= this x |q* - q_start|, right way
+          margin_scale: 1.25                   # a pass is re-run with parts this much heavier, stiffer, more damped
         generation:                            # the grasp skill's antipodal sampler, on the handles
           surface_samples: 20000
           local_frame_k: 64

@@ -45,6 +45,7 @@ class Articulation(Skill):
     affordances = ("grasp-for-opening", "push-to-close", "edge-for-opening")
     # the paper's audited-suite row (Exec with fallback to the next candidate); it gives no cluster count
     paper = PaperFigures(pass_rate=41.6, ready_rate=89.6, ann_per_min=110, accept_per_ready=380, exec_rate=93.2)
+    executor = "aa_core.skills.articulation.executor:EpisodeRunner"
     # the optimizer's collision model is loaded once per embodiment; a batch of 64 is about a second
     optimize_batch = 64
 

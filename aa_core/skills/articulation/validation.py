@@ -29,21 +29,39 @@ class ArticulationSkillWorld:
 
 def validate_articulation(world: ArticulationSkillWorld, candidates: Sequence[Candidate], validator: str,
                           view: ArticulationView) -> List[Candidate]:
-    """One trial per candidate; passed ones reach ``STAGE_PHYSICS_VALIDATED``."""
-    w = world.world
+    """One trial per candidate, and the margin re-test of a passing one (the protocol's ``margin_scale``);
+    candidates that pass both reach ``STAGE_PHYSICS_VALIDATED``."""
+    w, margin = world.world, view.trial.margin_scale
     out = []
     for c in candidates:
         joint = w.art.joint(c.params.joint_names[0])
         start, target = c.params.joint_positions
         goal = min(max(target, joint.lower), joint.upper)
-        r = w.run(joint, goal, contact_pose(c), motion_poses(c), grasp=c.sub_skill in GRASPING, start=start,
-                  approach_distance=value(c, "approach_distance"))
-        v = Validation(simulated=True, passed=r.passed, failure_reason=r.failure_reason, validator=validator,
-                       embodiment=view.name, protocol=view.trial.protocol,
-                       metrics=(("progress", r.progress), ("q_final", r.q_final), ("achieved_dq", r.q_final - start),
-                                ("target_dq", goal - start), ("contact_kept", float(r.contact_kept)),
-                                ("max_force", r.max_force), ("steps", float(r.steps))))
-        out.append(c.replace(validation=v, stage=STAGE_PHYSICS_VALIDATED if r.passed else c.stage))
+
+        def trial():
+            return w.run(joint, goal, contact_pose(c), motion_poses(c), grasp=c.sub_skill in GRASPING, start=start,
+                         approach_distance=value(c, "approach_distance"))
+
+        r = trial()
+        reason, steps, heavy = r.failure_reason, r.steps, None
+        if r.passed and margin > 1.0:
+            w.articulated.set_load(margin)
+            try:
+                heavy = trial()
+            finally:
+                w.articulated.set_load(1.0)
+            steps += heavy.steps
+            reason = f"margin:{heavy.failure_reason}" if not heavy.passed else ""
+        passed = not reason
+        metrics = (("progress", r.progress), ("q_final", r.q_final), ("achieved_dq", r.q_final - start),
+                   ("target_dq", goal - start), ("contact_kept", float(r.contact_kept)), ("max_force", r.max_force),
+                   ("steps", float(steps)))
+        if heavy is not None:
+            metrics += (("margin_progress", heavy.progress), ("margin_max_force", heavy.max_force))
+        v = Validation(simulated=True, passed=passed, failure_reason=reason, validator=validator, embodiment=view.name,
+                       protocol=view.trial.protocol + ("+margin" if margin > 1.0 else ""), metrics=metrics,
+                       perturbations_tried=int(heavy is not None), perturbations_passed=int(bool(heavy and heavy.passed)))
+        out.append(c.replace(validation=v, stage=STAGE_PHYSICS_VALIDATED if passed else c.stage))
     return out
 
 
@@ -72,5 +90,24 @@ def held_step_rate(skill, view: ArticulationView, seconds: float) -> float:
                 return statistics.median(world.world.held_step_rate(joint, contact_pose(c), seconds / 3)
                                          for _ in range(3))
         raise RuntimeError("no handle grasp opened the reference cabinet: cannot measure the held scene")
+    finally:
+        world.close()
+
+
+def resimulate(candidates: Sequence[Candidate], asset: Asset, view: ArticulationView, scale: float = 1.0,
+               friction: float = 1.0) -> List[Candidate]:
+    """The candidates' stored trajectories run again in a fresh world (no margin re-test) whose parts are
+    ``scale`` times as dense, with ``scale`` times the joint friction and damping, and ``friction`` times the
+    hand's and body's lateral friction: an independent check of the bank."""
+    from aa_core.skills.articulation.config import replace_trial
+
+    t = view.trial
+    harder = replace_trial(view, density=t.density * scale, joint_friction=t.joint_friction * scale,
+                           joint_damping=t.joint_damping * scale, lateral_friction=t.lateral_friction * friction,
+                           margin_scale=1.0)
+    world = ArticulationSkillWorld(harder, logging.getLogger(__name__))
+    try:
+        world.set_object(asset)
+        return validate_articulation(world, candidates, "resimulation", harder)
     finally:
         world.close()
