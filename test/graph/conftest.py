@@ -20,12 +20,18 @@ def free_domain() -> int:
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
+    import pybullet_data
+
     out = tmp_path_factory.mktemp("bags")
+    # generated assets (scene-synthesizer furniture) go here; the rest are aa up's default roots
+    furniture = tmp_path_factory.mktemp("furniture")
+    roots = [os.getcwd(), pybullet_data.getDataPath(), str(furniture)]
     domain = free_domain()
     proc = subprocess.Popen([str(AA), "up", "--domain", str(domain), "--validators", "2",
-                             "--optimizers", "2", "--out", str(out), "--logs"],
+                             "--optimizers", "2", "--out", str(out), "--logs",
+                             *(arg for root in roots for arg in ("--asset-root", root))],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    yield {"domain": domain, "out": out, "proc": proc}
+    yield {"domain": domain, "out": out, "proc": proc, "furniture": furniture}
     proc.send_signal(signal.SIGINT)
     try:
         proc.wait(timeout=30)

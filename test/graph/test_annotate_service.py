@@ -412,3 +412,80 @@ def test_the_request_budget_bounds_the_original_candidates(ros):
     r = _call(ros, MUG_URDF, budget=200, seed=5)
     assert r.success, r.message
     assert sum(_originals(b) for b in r.banks) == 200
+
+
+ART_BUDGET = 150
+
+
+@pytest.fixture(scope="module")
+def cabinet_path(graph):
+    from aa_core.assets.procedural import export
+
+    return export("cabinet", 0, graph["furniture"])
+
+
+@pytest.fixture(scope="module")
+def cabinet_response(ros, cabinet_path):
+    return _call(ros, cabinet_path, skills=("articulation",), budget=ART_BUDGET)
+
+
+def test_an_articulated_cabinet_gets_a_bank_of_joint_trajectories_per_movable_part(cabinet_response, cabinet_path):
+    """Over DDS: the annotation carries the joints and a movable-part anchor each, every movable part a
+    bank, every candidate its joint, primitive and waypoints; the bag and the previews hold them."""
+    import pathlib
+
+    from aa_core.assets.loading import load_asset
+    from aa_ros import qos
+    from aa_ros.bag import read_messages, topic_name
+
+    r = cabinet_response
+    assert r.success, r.message
+    joints = load_asset(str(cabinet_path)).joints
+    a = r.annotation
+    assert [(j.name, j.type, j.lower, j.upper) for j in a.joints] == [(j.name, j.type, j.lower, j.upper)
+                                                                      for j in joints]
+    moving = {x.anchor_id: x for x in a.anchors if x.kind == "movable_part"}
+    assert len(moving) == len(joints) and all("range [" in x.description for x in moving.values())
+    assert {p.label for p in a.parts} == {"cabinet_corpus", *(j.child for j in joints)}
+    banks = [b for b in r.banks if b.candidates]
+    assert {b.anchor_id for b in banks} == set(moving) and all(b.skill == "articulation" for b in banks)
+    primitives = set()
+    for b in banks:
+        joint = moving[b.anchor_id].label
+        for c in b.candidates:
+            m = {x.name: x.value for x in c.validation.metrics}
+            assert c.validation.passed and m["progress"] >= 0.95 and m["margin_progress"] >= 0.95
+            assert next(j for j in joints if j.name == c.params.joint_names[0]).child == joint
+            labels = [w.label for w in c.trajectory.waypoints]
+            assert labels[0] == "pregrasp" and labels[-1] == "release" and sum(x.startswith("motion_")
+                                                                                for x in labels) == 20
+            primitives.add(c.sub_skill)
+    assert primitives == {"open_by_handle", "open_on_edge", "close_by_push"}
+    got = {}
+    for topic, _, _, msg in read_messages(pathlib.Path(r.bag_path)):
+        got.setdefault(topic, []).append(msg)
+    assert sorted(b.anchor_id for b in got[topic_name(qos.BANK_TOPIC)]) == sorted(b.anchor_id for b in r.banks)
+    (annotation,) = got[topic_name(qos.ANNOTATION_TOPIC)]
+    assert [j.name for j in annotation.joints] == [j.name for j in joints]
+    bag = pathlib.Path(r.bag_path)
+    assert (bag.with_name(bag.name + "-previews") / "joints.png").stat().st_size > 0
+
+
+def test_retained_trajectories_open_their_parts_again_from_the_bag(cabinet_response, cabinet_path, record_property):
+    """The bag's trajectories, re-run from their stored waypoints in fresh worlds: the same protocol, and
+    parts 1.2x heavier and stiffer with a 0.9x slipperier grip."""
+    import pathlib
+
+    from aa_core.assets.loading import load_asset
+    from aa_core.skills.articulation.validation import resimulate
+    from aa_ros import conversions, qos
+    from aa_ros.bag import read_messages, topic_name
+
+    retained = [c for topic, _, _, msg in read_messages(pathlib.Path(cabinet_response.bag_path))
+                if topic == topic_name(qos.BANK_TOPIC) for c in conversions.candidates_from_msg(msg.candidates)]
+    sample = random.Random(3).sample(retained, min(16, len(retained)))
+    asset, view = load_asset(str(cabinet_path)), skill_view("articulation", "franka_panda")
+    same = np.mean([c.validation.passed for c in resimulate(sample, asset, view)])
+    stressed = np.mean([c.validation.passed for c in resimulate(sample, asset, view, 1.2, 0.9)])
+    record_property("articulation_resim", [same, stressed])
+    assert same >= 0.95 and stressed >= 0.8, (same, stressed)

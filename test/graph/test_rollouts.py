@@ -308,3 +308,38 @@ def test_aa_rollout_from_the_annotation_bag(graph, annotated):
     assert report["success"], report["message"]
     assert report["episodes"] == 1 and METRICS <= set(report["metrics"])
     assert pathlib.Path(report["bag_path"]).parent.resolve() == pathlib.Path(graph["out"]).resolve()
+
+
+def test_the_panda_opens_a_cabinets_parts_along_its_articulation_bank(ros, graph):
+    """Annotate a generated cabinet with the articulation skill, then collect through the rollout node:
+    the rollouts say which joint moved and how far, the VQA asks which part moves and how."""
+    from aa_core.assets.procedural import export
+    from aa_interfaces.srv import AnnotateAsset
+
+    cabinet = export("cabinet", 0, graph["furniture"])
+    client = ros.create_client(AnnotateAsset, "/aa/annotate_asset")
+    try:
+        assert client.wait_for_service(timeout_sec=60)
+        annotated = wait_future(client.call_async(AnnotateAsset.Request(
+            asset_uri=str(cabinet), skills=["articulation"], seed=0, candidate_budget=150)), timeout=600)
+    finally:
+        ros.destroy_client(client)
+    assert annotated.success, annotated.message
+    answer = _send(ros, 900, bag_path=annotated.bag_path, skill="articulation", episodes=4, seed=0, baseline=True)
+    r = answer.result
+    assert r.success, r.message
+    bank = {m.name: m.value for m in r.metrics}
+    assert bank["episodes"] == 4 and bank["successes"] >= 2
+    rows = [json.loads(line) for line in pathlib.Path(r.vqa_path).read_text().splitlines() if line.strip()]
+    kinds = {row["question_type"] for row in rows if row["policy"] == "bank"}
+    assert {"part", "motion", "contact", "extent", "success"} <= kinds
+    from aa_ros import qos
+    from aa_ros.bag import read_messages, topic_name
+
+    rollouts = [m for topic, _, _, m in read_messages(pathlib.Path(r.bag_path)) if topic == topic_name(qos.ROLLOUT_TOPIC)]
+    assert len(rollouts) == 8
+    for m in rollouts:
+        assert m.skill == "articulation" and m.part_joint and len(m.part_positions) == len(m.joint_samples.points)
+        if m.success:
+            q = {x.name: x.value for x in m.randomization}
+            assert (m.part_positions[-1] - q["q_start"]) / (q["q_goal"] - q["q_start"]) >= 0.95
