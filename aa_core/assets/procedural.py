@@ -59,6 +59,8 @@ KINDS: Dict[str, tuple] = {
     "dishwasher": ("DishwasherAsset", _dishwasher),
     "wall_cabinet": ("WallCabinetAsset", _plain("WallCabinetAsset")),
     "base_cabinet": ("BaseCabinetAsset", _plain("BaseCabinetAsset")),
+    "range": ("RangeAsset", _plain("RangeAsset")),                  # an oven door above a drawer
+    "sink_cabinet": ("SinkCabinetAsset", _plain("SinkCabinetAsset")),
 }
 
 

@@ -57,7 +57,7 @@ def test_the_suite_is_seeded_and_every_kind_has_movable_parts(suite, tmp_path):
             assert abs(np.linalg.norm(j.axis) - 1.0) < 1e-9 and j.child in j.moving
             assert art.pieces_of(j.moving), (kind, j.name)
         # scene-synthesizer names its handles: every drawer and door of a cabinet has one
-        if kind in ("cabinet", "base_cabinet", "wall_cabinet", "microwave", "refrigerator"):
+        if kind in ("cabinet", "base_cabinet", "wall_cabinet", "microwave", "refrigerator", "range", "sink_cabinet"):
             for j in art.joints:
                 assert any(piece.named_handle for piece in art.pieces_of(j.moving)), (kind, j.name)
 
