@@ -202,27 +202,33 @@ def test_bag_round_trip_and_independent_readers(tmp_path):
     assert [p.position.z for p in m.object_poses] == [p.position[2] for p in rollouts[0].object_poses]
 
 
-def test_bags_from_before_commands_and_object_poses_still_read(tmp_path):
-    """A Rollout recorded with the type as it was before joint_commands and object_poses were appended."""
+# fields appended to Rollout after bags were first recorded, and the line each has in the definition
+APPENDED = (("joint_commands", "trajectory_msgs/JointTrajectory joint_commands"),
+            ("object_poses", "geometry_msgs/Pose[] object_poses"),
+            ("part_joint", "string part_joint"), ("part_positions", "float64[] part_positions"))
+
+
+@pytest.mark.parametrize("first", [0, 2], ids=["before_commands_and_object_poses", "before_part_positions"])
+def test_bags_from_before_the_appended_fields_still_read(tmp_path, first):
+    """A Rollout recorded with the type as it was before the fields from ``APPENDED[first]`` on were appended."""
     from mcap.writer import Writer
     from rosbags.highlevel import AnyReader
 
     from aa_interfaces.msg import Rollout as RolloutMsg
     from aa_ros import bag as B
 
-    r = dataclasses.replace(make_rollout(), joint_commands=(), object_poses=())
+    later = APPENDED[first:]
+    r = dataclasses.replace(make_rollout(), **{name: () if name != "part_joint" else "" for name, _ in later})
     m = rollout_msg(r, collection_id="old")
     definition = B.message_definition("aa_interfaces/msg/Rollout")
     own, deps = definition.split("\n" + "=" * 80 + "\n", 1)
-    old_own = "\n".join(line for line in own.splitlines()
-                         if not line.startswith(("trajectory_msgs/JointTrajectory joint_commands",
-                                                 "geometry_msgs/Pose[] object_poses")))
+    old_own = "\n".join(line for line in own.splitlines() if not line.startswith(tuple(d for _, d in later)))
     assert old_own.count("\n") < own.count("\n")
     # the CDR of the fields before the appended ones: what the old type wrote
     names = list(RolloutMsg.get_fields_and_field_types())
-    assert names[-2:] == ["joint_commands", "object_poses"]
+    assert names[-len(APPENDED):] == [name for name, _ in APPENDED]
     end = 0
-    for name, slot in zip(names[:-2], RolloutMsg.SLOT_TYPES[:-2]):
+    for name, slot in zip(names[:-len(later)], RolloutMsg.SLOT_TYPES[:-len(later)]):
         end = B._cdr_field_end(slot, getattr(m, name), end)
     data = B._serialize(m)[:B._CDR_HEADER + end]
     path = tmp_path / "old.mcap"
@@ -237,8 +243,10 @@ def test_bags_from_before_commands_and_object_poses_still_read(tmp_path):
     # the bag is a valid one of the old type: rosbags decodes it from its own schema
     with AnyReader([path]) as reader:
         (old,) = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()]
-    assert old.message == r.message and not hasattr(old, "object_poses")
+    assert old.message == r.message and not hasattr(old, later[0][0])
     ((topic, type_name, stamp, back),) = list(read_messages(path))
     assert (topic, type_name, stamp) == ("/aa/rollouts", "aa_interfaces/msg/Rollout", 5)
-    assert back.collection_id == "old" and len(back.joint_commands.points) == 0 and len(back.object_poses) == 0
+    assert back.collection_id == "old" and back.part_joint == "" and len(back.part_positions) == 0
+    if first == 0:
+        assert len(back.joint_commands.points) == 0 and len(back.object_poses) == 0
     assert rollout_from_msg(back) == r
