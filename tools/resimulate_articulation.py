@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/resimulate_articulation.py BAG_FOLDER [PER_BAG] [EMBODIMENT]
 
-For every bag under BAG_FOLDER (what `aa bench --out` or `aa annotate --out` writes), a seeded
+For every asset's bags under BAG_FOLDER (what `aa bench --out` or `aa annotate --out` writes), a seeded
 random sample of at most PER_BAG (default 10) retained ``articulation`` candidates is run again from
 the waypoints stored in the bag (:func:`aa_core.skills.articulation.validation.resimulate`), twice:
 in a new world with the validation's protocol, and in one whose parts are 1.2 times as dense with 1.2
@@ -27,13 +27,15 @@ VARIANTS = {"same protocol": (1.0, 1.0), "stressed": (1.2, 0.9)}
 
 def main(folder: str, per_bag: int = 10, embodiment: str = "franka_panda") -> int:
     view = get("articulation").configure(load_embodiment(embodiment))
-    tried, passed = 0, [0, 0]
+    tried, passed, seen = 0, [0, 0], set()
     for bag in sorted(p for p in pathlib.Path(folder).iterdir() if p.is_dir() and (p / "metadata.yaml").exists()):
         banks = [m for topic, _, _, m in read_messages(bag)
                  if topic == topic_name(qos.BANK_TOPIC) and m.skill == "articulation"]
         retained = [c for b in banks for c in conversions.candidates_from_msg(b.candidates)]
-        if not retained:
+        # a rollout bag repeats the banks of the annotation it executed: each asset's banks count once
+        if not retained or banks[0].asset_id in seen:
             continue
+        seen.add(banks[0].asset_id)
         sample = random.Random(0).sample(retained, min(per_bag, len(retained)))
         asset = load_asset(banks[0].asset_uri)
         ok = [sum(c.validation.passed for c in resimulate(sample, asset, view, *variant))

@@ -471,6 +471,7 @@ def _link_frames(root: ET.Element, urdf_path: pathlib.Path) -> Tuple[dict, str]:
     The initial state is every joint at 0, clipped into its limits where it
     has readable ones (as PyBullet loads a URDF).
     """
+    # the joint readers live with the articulation, which imports this module
     from aa_core.assets.articulation import initial_position, joint_axis, joint_motion
 
     links = [l.get("name") for l in root.findall("link")]
@@ -569,7 +570,7 @@ def _load_urdf(path: pathlib.Path, reads: _Reads, log: logging.Logger) -> Asset:
     root, digest = _parse_xml(path, reads, "URDF")
     if root.tag != "robot":
         raise AssetError(f"{path}: root element is <{root.tag}>, expected <robot>")
-    from aa_core.assets.articulation import urdf_joints
+    from aa_core.assets.articulation import urdf_joints   # it imports this module
 
     frames, _ = _link_frames(root, path)
     warnings: List[str] = []

@@ -89,19 +89,21 @@ def share_budget(anchor_of: np.ndarray, budget: int, rng: np.random.Generator) -
     """Indices of at most ``budget`` items, shared out as evenly as possible across anchors.
 
     Items are taken in one random order; each anchor gets its turn in
-    rotation until it runs out, so an anchor with few items keeps them all
-    and the others share the rest. With one anchor this is the first
-    ``budget`` items of the random order. Returned sorted.
+    rotation until it runs out (:func:`rotation_order`), so an anchor with
+    few items keeps them all and the others share the rest. With one anchor
+    this is the first ``budget`` items of the random order. Returned sorted.
     """
-    anchor_of = np.asarray(anchor_of)
-    n = len(anchor_of)
+    return np.sort(rotation_order(anchor_of, rng)[:budget])
+
+
+def rotation_order(groups: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Every item, each group taking its turn in rotation, a group's items in one random order."""
+    groups = np.asarray(groups)
+    n = len(groups)
     order = rng.permutation(n)
-    if n <= budget:
-        return np.sort(order)
-    rank = np.empty(n, dtype=np.int64)  # place of each item in its anchor's share of the order
-    for a in np.unique(anchor_of):
-        members = order[anchor_of[order] == a]
+    rank = np.empty(n, dtype=np.int64)  # place of each item in its group's share of the order
+    for g in np.unique(groups):
+        members = order[groups[order] == g]
         rank[members] = np.arange(len(members))
     # by rank first (the rotation), then by the random order
-    turn = np.lexsort((np.arange(n), rank[order]))
-    return np.sort(order[turn[:budget]])
+    return order[np.lexsort((np.arange(n), rank[order]))]

@@ -1,4 +1,4 @@
-"""Open-by-handle and close-by-push candidates for every movable part of an articulated asset.
+"""Open-by-handle, open-on-edge and close-by-push candidates for every movable part of an articulated asset.
 
 For each movable joint the grounding made an anchor of (``<prefix>/joint/<name>``):
 
@@ -13,8 +13,8 @@ For each movable joint the grounding made an anchor of (``<prefix>/joint/<name>`
   pressing; the joint target is the limit itself).
 
 The budget is shared out evenly over (joint, primitive) groups, each group
-taking its turn in rotation with its proposals in a random order (as
-:func:`~aa_core.grounding.anchoring.share_budget` does), so a part whose
+taking its turn in rotation with its proposals in a random order
+(:func:`~aa_core.grounding.anchoring.rotation_order`), so a part whose
 handle offers hundreds of grasps and whose panel a dozen pushes gets both.
 As the contact generators of the issue filter for collision, a proposal is
 taken only if the gripper at the contact (open for a grasp, closed for a
@@ -31,7 +31,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from aa_core.assets.articulation import articulation_of
-from aa_core.grounding.anchoring import AnchorLabels
+from aa_core.grounding.anchoring import AnchorLabels, rotation_order
 from aa_core.physics.gripper_collision import GripperCollisionChecker, GripperModel
 from aa_core.schema import Asset, Candidate, JointModel
 from aa_core.skills.articulation.candidates import GRASPING, make_candidate
@@ -108,12 +108,3 @@ def generate_articulation(asset: Asset, view: ArticulationView, model: GripperMo
     logger.info("%s: %d candidates; %d proposals refused with the gripper in the body", asset.name, len(out), refused)
     return out
 
-
-def rotation_order(groups: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Every item, each group taking its turn in rotation, items of a group in one random order."""
-    order = rng.permutation(len(groups))
-    rank = np.empty(len(groups), dtype=np.int64)
-    for g in np.unique(groups):
-        members = order[groups[order] == g]
-        rank[members] = np.arange(len(members))
-    return order[np.lexsort((np.arange(len(groups)), rank[order]))]
