@@ -63,7 +63,8 @@ def _send(ros, timeout, feedback=None, feedback_count=0, **fields):
                              60)
         assert handle.accepted
         answer = wait_future(handle.get_result_async(), timeout)
-        deadline = time.monotonic() + 10
+        # on a loaded machine the last feedback has once not arrived within 10 s of the result
+        deadline = time.monotonic() + 30
         while len(seen) < feedback_count and time.monotonic() < deadline:
             time.sleep(0.05)
         return answer

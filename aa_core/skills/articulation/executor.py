@@ -58,7 +58,7 @@ from aa_core.arm.world import ArmWorld
 from aa_core.assets.articulation import Articulation, articulation_of, handle_pieces, outer_normal, panel_piece
 from aa_core.errors import ConfigError
 from aa_core.physics.articulation_world import ArticulatedBody
-from aa_core.rollout.episode import LINE_POINTS, ArmEpisodeRunner, approach_side, no_ik
+from aa_core.rollout.episode import LINE_POINTS, RECORD_HZ, ArmEpisodeRunner, approach_side, no_ik
 from aa_core.rollout.types import POLICIES, Rollout, RolloutAttempt
 from aa_core.schema import Asset, Candidate, JointModel, Pose
 from aa_core.se3 import matrix_to_quat, pose_matrix, quat_to_matrix, rotation_about
@@ -69,7 +69,6 @@ SKILL = "articulation"
 # where the part's handle is put in front of the robot (m, robot base frame) and how far the front may turn
 HANDLE_X, HANDLE_Y, HANDLE_Z = (0.50, 0.62), (-0.12, 0.12), (0.20, 0.40)
 FACING_JITTER = math.radians(10.0)
-RECORD_HZ = 30.0
 OPEN_SPEED = 0.1          # m/s per finger when letting go
 BASELINE_PULL = 0.25      # m a baseline pull goes when no bank trajectory says how far
 FOLLOW_DENSITY = 3
@@ -117,29 +116,25 @@ class EpisodeRunner(ArmEpisodeRunner):
         self._setup(emb, model, world, g.ee_link, logger)
         self.view = view
         self.approach_axis = np.asarray(g.approach_axis, dtype=float)
+        # the part and its position the planner's obstacles are built for (_obstacles), set per attempt
         self._state: Tuple[JointModel, float] = (None, 0.0)
 
     # -- scene -----------------------------------------------------------------
 
-    def _reference(self, art: Articulation, joint: JointModel, start: float, goal: float) -> np.ndarray:
-        """The middle of the path of the part's handle centre (else its front's middle) from ``start`` to ``goal``."""
+    def _handle_point(self, art: Articulation, joint: JointModel) -> np.ndarray:
+        """The part's handle centre, else the middle of its panel's front (asset frame, at ``q0``)."""
         handles = handle_pieces(art, joint)
         if handles:
-            point = np.mean(np.vstack([pc.mesh.vertices for pc in handles]), axis=0)
-        else:
-            verts = panel_piece(art.pieces_of(joint.moving)).mesh.vertices
-            n = outer_normal(art, joint)
-            point = verts[verts @ n >= (verts @ n).max() - 1e-3].mean(axis=0)
-        t = joint.motion(0.5 * (start + goal))
-        return t[:3, :3] @ point + t[:3, 3]
+            return np.mean(np.vstack([pc.mesh.vertices for pc in handles]), axis=0)
+        verts = panel_piece(art.pieces_of(joint.moving)).mesh.vertices
+        n = outer_normal(art, joint)
+        return verts[verts @ n >= (verts @ n).max() - 1e-3].mean(axis=0)
 
     def place(self, art: Articulation, joint: JointModel, start: float, goal: float, rng: np.random.Generator):
         """The first of ``PLACEMENT_TRIES`` drawn placements from which the handle's path is in reach (docstring)."""
         n = outer_normal(art, joint)
         t0 = joint.motion(start)
-        point = np.linalg.solve(joint.motion(0.5 * (start + goal)), np.append(self._reference(art, joint, start, goal),
-                                                                              1.0))[:3]
-        point = t0[:3, :3] @ point + t0[:3, 3]
+        point = t0[:3, :3] @ self._handle_point(art, joint) + t0[:3, 3]
         a, ee_a, ee_c = t0[:3, :3] @ -n, self.approach_axis, np.asarray(self.emb.gripper.closing_axis, float)
         across = np.cross(a, [0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.cross(a, [1.0, 0.0, 0.0])
         across /= np.linalg.norm(across)
@@ -171,7 +166,10 @@ class EpisodeRunner(ArmEpisodeRunner):
         yaw = math.pi - math.atan2(n[1], n[0]) + float(rng.uniform(-FACING_JITTER, FACING_JITTER))
         rot = base @ rotation_about([0.0, 0.0, 1.0], yaw)
         where = np.array([rng.uniform(*HANDLE_X), rng.uniform(*HANDLE_Y), rng.uniform(*HANDLE_Z)])
-        position = np.asarray(self.emb.arm.base_position) + base @ where - rot @ self._reference(art, joint, start, goal)
+        # the middle of the handle's path from start to goal goes there
+        mid = joint.motion(0.5 * (start + goal))
+        reference = mid[:3, :3] @ self._handle_point(art, joint) + mid[:3, 3]
+        position = np.asarray(self.emb.arm.base_position) + base @ where - rot @ reference
         return position, matrix_to_quat(rot), (("part_x", float(where[0])), ("part_y", float(where[1])),
                                                ("part_z", float(where[2])), ("yaw", yaw))
 
