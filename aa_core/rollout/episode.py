@@ -253,11 +253,7 @@ class ArmEpisodeRunner(abc.ABC):
         AssetError, SimulationError
             The asset cannot be simulated.
         """
-        if policy not in POLICIES:
-            raise ConfigError(f"unknown rollout policy {policy!r} (choose from {', '.join(POLICIES)})")
-        others = sorted({c.skill for c in candidates} - {self.SKILL})
-        if others:
-            raise ConfigError(f"the {self.SKILL} executor cannot run {others} candidates")
+        self._check_request(candidates, policy)
         t0 = time.perf_counter()
         w, ex = self.world, self.ex
         w.steps = 0
@@ -358,6 +354,14 @@ class ArmEpisodeRunner(abc.ABC):
         return Rollout(success=success, attempts=attempts, considered=considered, attempt_log=tuple(log),
                        message=message or "succeeded", wall_time=time.perf_counter() - t0, physics_steps=w.steps,
                        **base, **extra, **record())
+
+    def _check_request(self, candidates: Sequence[Candidate], policy: str) -> None:
+        """Refuse an unknown policy or candidates of another skill (ConfigError)."""
+        if policy not in POLICIES:
+            raise ConfigError(f"unknown rollout policy {policy!r} (choose from {', '.join(POLICIES)})")
+        others = sorted({c.skill for c in candidates} - {self.SKILL})
+        if others:
+            raise ConfigError(f"the {self.SKILL} executor cannot run {others} candidates")
 
     # -- kinematics and planning ----------------------------------------------
 

@@ -22,7 +22,7 @@ from aa_core.assets.convex_solid import ConvexSolid
 from aa_core.assets.sampling import non_maximum_suppression
 from aa_core.embodiment import Embodiment
 from aa_core.schema import MeshData
-from aa_core.skills.articulation.handles import HandleGrasp, _hull
+from aa_core.skills.articulation.handles import HandleGrasp, _hull, best_grasps
 from aa_core.skills.grasp.generation import find_contact_pairs, hand_poses
 
 
@@ -62,11 +62,4 @@ def edge_proposals(art: Articulation, joint: JointModel, emb: Embodiment, rng: n
     inward -= np.outer(inward @ n, n)
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     ok = np.flatnonzero(np.einsum("ni,ni->n", approach, inward) >= np.cos(approach_cone))
-    out = []
-    for i in ok[np.argsort(-pairs.score[index[ok]], kind="stable")]:
-        pose = np.eye(4)
-        pose[:3, :3], pose[:3, 3] = rot[i], pos[i]
-        j = index[i]
-        out.append(HandleGrasp(pose=pose, contacts=np.stack([pairs.p[j], pairs.q[j]]), width=float(pairs.width[j]),
-                               score=float(pairs.score[j])))
-    return out
+    return best_grasps(pairs, index, rot, pos, ok)

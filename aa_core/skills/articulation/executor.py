@@ -59,7 +59,7 @@ from aa_core.assets.articulation import Articulation, articulation_of, handle_pi
 from aa_core.errors import ConfigError
 from aa_core.physics.articulation_world import ArticulatedBody
 from aa_core.rollout.episode import LINE_POINTS, RECORD_HZ, ArmEpisodeRunner, approach_side, no_ik
-from aa_core.rollout.types import POLICIES, Rollout, RolloutAttempt
+from aa_core.rollout.types import Rollout, RolloutAttempt
 from aa_core.schema import Asset, Candidate, JointModel, Pose
 from aa_core.se3 import matrix_to_quat, pose_matrix, quat_to_matrix, rotation_about
 from aa_core.skills.articulation.candidates import GRASPING, contact_pose, joint_path, make_candidate, value
@@ -199,11 +199,7 @@ class EpisodeRunner(ArmEpisodeRunner):
     def run(self, asset: Asset, candidates: Sequence[Candidate], policy: str, episode: int, seed: int,
             dropped=()) -> Rollout:
         """Run one episode (module docstring) and return its record."""
-        if policy not in POLICIES:
-            raise ConfigError(f"unknown rollout policy {policy!r} (choose from {', '.join(POLICIES)})")
-        others = sorted({c.skill for c in candidates} - {self.SKILL})
-        if others:
-            raise ConfigError(f"the {self.SKILL} executor cannot run {others} candidates")
+        self._check_request(candidates, policy)
         t0 = time.perf_counter()
         art = self._art = articulation_of(asset)
         rng = np.random.default_rng([int(seed), 0xA271])

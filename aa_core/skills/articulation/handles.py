@@ -65,6 +65,12 @@ def handle_proposals(art: Articulation, joint: JointModel, emb: Embodiment, rng:
     a_ee = np.asarray(emb.gripper.approach_axis, float)
     inward = -outer_normal(art, joint)
     ok = np.flatnonzero(np.einsum("nij,j,i->n", rot, a_ee, inward) >= np.cos(approach_cone))
+    return best_grasps(pairs, index, rot, pos, ok)
+
+
+def best_grasps(pairs, index: np.ndarray, rot: np.ndarray, pos: np.ndarray, ok: np.ndarray) -> List[HandleGrasp]:
+    """The hand poses ``ok`` (of :func:`~aa_core.skills.grasp.generation.hand_poses`' output) as grasps,
+    best pair score first."""
     out = []
     for i in ok[np.argsort(-pairs.score[index[ok]], kind="stable")]:
         pose = np.eye(4)
