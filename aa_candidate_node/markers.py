@@ -11,6 +11,9 @@
   coloured by its score on a ramp over its bank, from yellow (the bank's
   lowest) to green (its best).
 * ``<skill>/rejected``: one red LINE_LIST per skill.
+* ``partner``: for a pairwise request, the passive object like ``object``, in
+  its own frame; a pairwise skill's candidates are drawn in that frame, where
+  their poses are.
 """
 from __future__ import annotations
 
@@ -61,9 +64,9 @@ def _marker(kind: int, ns: str, marker_id: int, frame: str, stamp, colour: Color
     return m
 
 
-def object_marker(asset: Asset, stamp, logger: Optional[logging.Logger] = None) -> Marker:
+def object_marker(asset: Asset, stamp, logger: Optional[logging.Logger] = None, ns: str = "object") -> Marker:
     """The asset as a MESH_RESOURCE marker, or as a TRIANGLE_LIST where no single file draws it."""
-    m = _marker(Marker.MESH_RESOURCE, "object", 0, asset.frame_id, stamp, GREY)
+    m = _marker(Marker.MESH_RESOURCE, ns, 0, asset.frame_id, stamp, GREY)
     try:
         resource, why_not = mesh_resource(asset)
     except (AnnotateError, OSError) as exc:  # the file changed or vanished since it was loaded
@@ -104,7 +107,7 @@ def _lines(skill, emb, candidates, m: Marker, colours: Optional[np.ndarray] = No
 
 
 def bank_markers(asset: Asset, drawn: Sequence[tuple], stamp,
-                 logger: Optional[logging.Logger] = None) -> MarkerArray:
+                 logger: Optional[logging.Logger] = None, partner: Optional[Asset] = None) -> MarkerArray:
     """Markers of one annotation.
 
     Parameters
@@ -117,14 +120,26 @@ def bank_markers(asset: Asset, drawn: Sequence[tuple], stamp,
     stamp : builtin_interfaces/Time
     logger : logging.Logger, optional
         Told when the object is drawn as triangles, and why.
+    partner : Asset, optional
+        The passive object of a pairwise request: drawn too, and the frame of
+        the pairwise skills' candidates.
+
+    Raises
+    ------
+    ValueError
+        ``drawn`` holds a pairwise skill but no ``partner`` is given.
     """
-    frame = asset.frame_id
     out = MarkerArray()
     clear = Marker(action=Marker.DELETEALL)
-    clear.header.frame_id = frame
+    clear.header.frame_id = asset.frame_id
     out.markers.append(clear)
     out.markers.append(object_marker(asset, stamp, logger))
+    if partner is not None:
+        out.markers.append(object_marker(partner, stamp, logger, ns="partner"))
     for skill, emb, banks, rejected in drawn:
+        if skill.pairwise and partner is None:
+            raise ValueError(f"markers of pairwise skill {skill.name} need the partner whose frame they are in")
+        frame = partner.frame_id if skill.pairwise else asset.frame_id
         for k, bank in enumerate(banks):
             best = list(bank.candidates)[:MAX_DRAWN]
             m = _marker(Marker.LINE_LIST, f"{skill.name}/validated", k, frame, stamp,

@@ -4,17 +4,25 @@ Hosts /aa/annotate_asset (service) and /aa/annotate (action), runs
 ground -> generate -> optimize -> validate -> rank -> publish -> record, and
 publishes every bank on /aa/candidate_banks and /aa/markers, and each asset
 frame (``world -> asset/<name>``) on /tf_static.
+
+A request naming a partner (``partner_uri``) also runs pairwise skills
+(insertion, hanging): the partner is grounded too, the pairwise skill's holding
+skill runs first on the asset, and its retained candidates are what the
+pairwise skill holds the asset by; the pairwise banks are in the partner's frame.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+import os
 import pathlib
 import re
 import threading
 import time
 import traceback
 from dataclasses import dataclass
+from typing import Callable, List, Optional, Sequence
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -22,13 +30,15 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from aa_core import skills
-from aa_core.banks.ranking import build_banks, cluster_banks, total_funnel
+from aa_core.assets.roots import file_uri_path
+from aa_core.banks.ranking import build_banks, cluster_banks, ranked_candidates, total_funnel
 from aa_core.banks.rejected import rejected_bank
 from aa_core.errors import AnnotateError, ConfigError
 from aa_core.grounding.ground import anchor_labels
 from aa_core.grounding.previews import preview_dir, write_previews
-from aa_core.schema import STAGE_IK_FEASIBLE
+from aa_core.schema import STAGE_IK_FEASIBLE, Asset
 from aa_core.grounding.symmetry import SymmetryAxis
+from aa_core.skills.skill import Pair, Skill
 from aa_interfaces.action import Annotate
 from aa_interfaces.msg import AssetAnnotation, CandidateBank, FunnelCounts, StageTiming
 from aa_interfaces.srv import AnnotateAsset, GroundAsset
@@ -63,6 +73,10 @@ class CoordinatorConfig:
 
 class StageError(AnnotateError):
     """A stage answered with success = false."""
+
+
+class Unpaired(AnnotateError):
+    """A pairwise skill found nothing to pair on this asset and partner: it answers no bank."""
 
 
 class CandidateNode(AANode):
@@ -201,14 +215,31 @@ class CandidateNode(AANode):
         return "cancelled: the coordinator is shutting down" if self.work.stopping.is_set() else "cancelled"
 
     def _check_request(self, request):
-        """(skills, their embodiment views, budget) of a request; ConfigError names what is wrong."""
+        """(skills in run order, their embodiment views, budget) of a request; ConfigError names what is wrong."""
         emb = self.embodiment(request.embodiment or self.cfg.default_embodiment)
-        names = list(dict.fromkeys(request.skills)) or [s for s in skills.implemented() if s in emb.skills]
+        partner_uri = request.partner_uri
+        names = list(dict.fromkeys(request.skills)) or default_skill_names(emb.skills, bool(partner_uri),
+                                                                           skills.REGISTRY)
         if not names:
+            served_pairwise = default_skill_names(emb.skills, True, skills.REGISTRY)
+            if served_pairwise:
+                raise ConfigError(f"embodiment {emb.name!r} serves only pairwise skills ({', '.join(served_pairwise)})"
+                                  f": name the passive object they act on (partner_uri)")
             raise ConfigError(f"embodiment {emb.name!r} serves {', '.join(emb.skills)}, none of them implemented "
                               f"yet (implemented: {', '.join(skills.implemented())})")
-        chosen = [skills.get(s) for s in names]
-        views = {s.name: s.configure(emb) for s in chosen}
+        requested = [skills.get(s) for s in names]
+        check_pairing(requested, request.asset_uri, partner_uri,
+                      [n for n, s in skills.REGISTRY.items() if s.pairwise])
+        chosen = run_order(requested, skills.get)
+        views = {}
+        for s in chosen:
+            try:
+                views[s.name] = s.configure(emb)
+            except ConfigError as exc:
+                if s in requested:
+                    raise
+                needs = ", ".join(p.name for p in requested if p.pairwise and p.holding_skill == s.name)
+                raise ConfigError(f"{needs} holds the asset by its {s.name} candidates, run first: {exc}") from exc
         budget = int(request.candidate_budget) or self.cfg.candidate_budget
         if budget > self.cfg.max_candidate_budget:
             raise ConfigError(f"candidate_budget {budget} exceeds the maximum "
@@ -234,6 +265,14 @@ class CandidateNode(AANode):
             raise StageError(response.message)
         return response
 
+    def _ground_partner(self, partner_uri: str, seed: int, cancelled):
+        """The partner's GroundAsset answer; a failure names the partner, not only the file."""
+        try:
+            return self._call(self._ground, GroundAsset.Request(asset_uri=partner_uri, seed=seed),
+                              "ground partner", cancelled)
+        except StageError as exc:
+            raise StageError(f"partner {partner_uri}: {exc}") from exc
+
     def _annotate(self, request, chosen, views, budget, feedback, cancelled):
         t_start = time.monotonic()
         seed = int(request.seed)
@@ -245,6 +284,15 @@ class CandidateNode(AANode):
         grounded = self._call(self._ground, GroundAsset.Request(asset_uri=request.asset_uri, seed=seed),
                               "ground", cancelled)
         asset = asset_from_msg(grounded.asset)
+        partner_grounded = partner = None
+        if request.partner_uri:
+            feedback(stage="ground", skill=names, counts=FunnelCounts(), fraction=0.01)
+            partner_grounded = self._ground_partner(request.partner_uri, seed, cancelled)
+            partner = asset_from_msg(partner_grounded.asset)
+            if partner.asset_id == asset.asset_id:
+                raise ConfigError(f"partner {request.partner_uri} is the same asset as {request.asset_uri} "
+                                  f"(asset_id {asset.asset_id[:8]}): a pairwise skill acts with the asset on "
+                                  "another object")
         anchors = [anchor_from_msg(a) for a in grounded.anchors]
         annotation = grounded.annotation
         cloud_points, _, cloud_parts = cloud_from_msg(annotation.cloud)
@@ -255,18 +303,32 @@ class CandidateNode(AANode):
                  *asset.warnings)
         banks, timings = [], []
         drawn = []       # (skill, view, banks, rejected) for markers, previews and the rejected banks
+        unpaired = []    # why a pairwise skill answers no bank
         for k, skill in enumerate(chosen):
             span = (0.02 + 0.93 * k / len(chosen), 0.02 + 0.93 * (k + 1) / len(chosen))
-            skill_banks, skill_rejected, timing = self._run_skill(
-                skill, grounded, asset, anchor_labels(anchors, parts, cloud_points, cloud_parts, skill.name),
-                symmetry, views[skill.name], budget, seed, span, feedback, cancelled, notes)
+            pair = None
+            if skill.pairwise:
+                # run_order put the holding skill first: its banks are in ``banks`` already
+                pair, why_not = pair_for(skill, banks, asset, partner)
+                if pair is None:
+                    unpaired.append(why_not)
+                    self.get_logger().warning(why_not)
+                    continue
+            try:
+                skill_banks, skill_rejected, timing = self._run_skill(
+                    skill, grounded, asset, anchor_labels(anchors, parts, cloud_points, cloud_parts, skill.name),
+                    symmetry, views[skill.name], budget, seed, span, feedback, cancelled, notes, pair=pair,
+                    partner_msg=partner_grounded.asset if pair is not None else None)
+            except Unpaired as exc:
+                unpaired.append(str(exc))
+                self.get_logger().warning(unpaired[-1])
+                continue
             banks += skill_banks
             drawn.append((skill, views[skill.name], skill_banks, skill_rejected))
             timings.append((skill.name, (("ground", ground_time),) + timing))
         stamp = self.get_clock().now().to_msg()
         bank_msgs = [bank_msg(b, stamp) for b in banks]
-        rejected_msgs = [bank_msg(rejected_bank(rejected, skill_banks, skill, emb, asset.asset_id, asset.uri,
-                                                asset.frame_id, seed), stamp)
+        rejected_msgs = [bank_msg(self._rejected(rejected, skill_banks, skill, emb, asset, partner, seed), stamp)
                          for skill, emb, skill_banks, rejected in drawn if skill_banks or rejected]
         # Ann./min counts grounding and generation through serialization into messages.
         wall = time.monotonic() - t_start
@@ -277,14 +339,21 @@ class CandidateNode(AANode):
 
         feedback(stage="record", skill=names, counts=total_counts(bank_msgs), fraction=0.96)
         bag_path = self._bag_path(asset.name, asset.asset_id, seed)
-        markers = bank_markers(asset, drawn, stamp, self._core_log)
+        markers = bank_markers(asset, drawn, stamp, self._core_log, partner=partner)
         annotation.header.stamp = stamp
+        annotations = [annotation]
+        if partner_grounded is not None:
+            partner_grounded.annotation.header.stamp = stamp
+            annotations.append(partner_grounded.annotation)
         # every asset frame so far, as a static broadcaster re-publishes its whole set
-        frames = self._static_frames.add([transform(WORLD_FRAME, asset.frame_id, stamp=stamp)])
+        frames = self._static_frames.add([transform(WORLD_FRAME, x.frame_id, stamp=stamp)
+                                          for x in (asset, partner) if x is not None])
         with BagWriter(bag_path, qos_of=qos.topic_qos) as bag:
             # the annotations first: a bag cut short by a crash still says what the asset is;
-            # each write is flushed, so every bank written before a kill stays readable
-            bag.write(qos.ANNOTATION_TOPIC, annotation)
+            # each write is flushed, so every bank written before a kill stays readable.
+            # The active asset's comes first: a reader taking one annotation per bag gets it.
+            for a in annotations:
+                bag.write(qos.ANNOTATION_TOPIC, a)
             bag.write(qos.TF_STATIC_TOPIC, frames)
             for m in bank_msgs:
                 bag.write(qos.BANK_TOPIC, m)
@@ -293,26 +362,46 @@ class CandidateNode(AANode):
             for m in rejected_msgs:
                 bag.write(qos.REJECTED_TOPIC, m)
         # published once the bag is closed: a subscriber never holds a bank the bag lacks
-        self._annotation_pub.publish(annotation)
+        for a in annotations:
+            self._annotation_pub.publish(a)
         self._tf_static_pub.publish(frames)
         for m in bank_msgs:
             self._bank_pub.publish(m)
         self._marker_pub.publish(markers)
-        self._previews(bag_path, asset, annotation, cloud_points, cloud_parts, parts, drawn)
+        own = [d for d in drawn if not d[0].pairwise]
+        paired = [d for d in drawn if d[0].pairwise]
+        self._previews(preview_dir(bag_path), asset, annotation, cloud_points, cloud_parts, parts, own)
+        if paired:
+            # a pairwise candidate is in the partner's frame: it is drawn over the partner, apart
+            p_points, _, p_labels = cloud_from_msg(partner_grounded.annotation.cloud)
+            p_parts = [part_from_msg(p) for p in partner_grounded.annotation.parts]
+            self._previews(preview_dir(bag_path) / "partner", partner, partner_grounded.annotation, p_points,
+                           p_labels, p_parts, paired)
         f = total_funnel(banks)
-        summary = (f"{asset.name}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
+        head = asset.name + (f" with partner {partner.name}" if partner is not None else "")
+        summary = (f"{head}: {f.generated} generated, {f.geometry_feasible} geometry-feasible, "
                    f"{f.physics_validated} physics-validated, {f.retained} retained "
                    f"in {len(banks)} banks ({wall:.1f} s)"
-                   + (f"; asset warnings: {'; '.join(asset.warnings)}" if asset.warnings else ""))
+                   + "".join(f"; {why}" for why in unpaired)
+                   + (f"; asset warnings: {'; '.join(asset.warnings)}" if asset.warnings else "")
+                   + (f"; partner warnings: {'; '.join(partner.warnings)}"
+                      if partner is not None and partner.warnings else ""))
         self.get_logger().info(summary)
         feedback(stage="done", skill=names, counts=total_counts(bank_msgs), fraction=1.0)
         return bank_msgs, annotation, str(bag_path), summary
 
     def _run_skill(self, skill, grounded, asset, labels, symmetry, emb, budget, seed, span, feedback,
-                   cancelled, notes):
+                   cancelled, notes, pair: Optional[Pair] = None, partner_msg=None):
         """Generate, optimize, validate, augment and rank one skill on the anchors ``labels`` describe.
 
+        A pairwise skill gets ``pair`` (its partner and the grasps to hold the asset by; ``labels``
+        may be None) and its workers ``partner_msg``; its banks are in the partner's frame.
         Returns (banks, rejected candidates, timing).
+
+        Raises
+        ------
+        Unpaired
+            A pairwise skill found no compatible (active, passive) pair.
         """
         lo, hi = span
         timing = []
@@ -329,10 +418,19 @@ class CandidateNode(AANode):
 
         t = time.monotonic()
         stage("generate", 0.0)
-        if labels is None:
+        partner = pair.partner if pair is not None else None
+        if pair is not None:
+            try:
+                candidates = skill.generate(asset, emb, budget, seed, labels, self._core_log, pair=pair)
+            except AnnotateError as exc:
+                # an incompatible pair is this skill's answer, not the request's: the holding banks stand
+                raise Unpaired(f"{skill.name}: {exc}") from exc
+        elif labels is None:
             self.get_logger().info(f"{asset.name}: no part takes {skill.name}")
             return [], [], ()
-        candidates = skill.generate(asset, emb, budget, seed, labels, self._core_log)
+        else:
+            # non-pairwise skills are called exactly as before pairwise skills existed
+            candidates = skill.generate(asset, emb, budget, seed, labels, self._core_log)
         t = lap("generate", t)
         counts.generated = len(candidates)
 
@@ -341,47 +439,70 @@ class CandidateNode(AANode):
 
         stage("optimize", 0.1)
         feasible, infeasible = self._optimize_all(grounded.asset, emb, candidates, skill, counts, feedback,
-                                                  span_of(0.1, 0.2), cancelled)
+                                                  span_of(0.1, 0.2), cancelled, partner_msg)
         t = lap("optimize", t)
         counts.geometry_feasible = counts.ik_feasible = len(feasible)
         stage("validate", 0.2)
         validated = self._validate_all(grounded.asset, emb, feasible, skill, counts, feedback,
-                                       span_of(0.2, 0.7), cancelled)
+                                       span_of(0.2, 0.7), cancelled, partner_msg)
         t = lap("validate", t)
         everything = validated + infeasible
         counts.physics_validated = sum(c.validation.passed for c in validated)
 
         augmented = []
-        extra = skill.augment(asset, validated, emb, seed, symmetry)
+        if partner is not None:
+            extra = skill.augment(asset, validated, emb, seed, symmetry, partner=partner)
+        else:
+            extra = skill.augment(asset, validated, emb, seed, symmetry)
         if extra:
             stage("augment", 0.7)
             extra_feasible, extra_infeasible = self._optimize_all(grounded.asset, emb, extra, skill, counts,
-                                                                  feedback, span_of(0.7, 0.75), cancelled)
+                                                                  feedback, span_of(0.7, 0.75), cancelled,
+                                                                  partner_msg)
             augmented = self._validate_all(grounded.asset, emb, extra_feasible, skill, counts,
-                                           feedback, span_of(0.75, 0.95), cancelled) + extra_infeasible
+                                           feedback, span_of(0.75, 0.95), cancelled, partner_msg) + extra_infeasible
             everything += augmented
             t = lap("augment", t)
 
         stage("rank", 0.95)
-        banks = build_banks(everything, list(labels.anchor_ids), asset.asset_id, asset.uri,
-                            asset.frame_id, skill, emb, seed, (), 0.0, notes)
+        if partner is not None:
+            # the skill names its (active, passive) anchor pairs on the candidates
+            anchor_ids = list(dict.fromkeys(c.anchor_id for c in candidates))
+            banks = build_banks(everything, anchor_ids, asset.asset_id, asset.uri, partner.frame_id, skill, emb,
+                                seed, (), 0.0, tuple(notes) + (partner_note(partner),))
+            # build_banks names a bank by its anchor's last path element, which pairs sharing a passive
+            # anchor also share ("peg/0>hole/0", "peg/1>hole/0"): the whole pair keeps bank ids unique
+            banks = [dataclasses.replace(b, bank_id=pairwise_bank_id(b)) for b in banks]
+        else:
+            banks = build_banks(everything, list(labels.anchor_ids), asset.asset_id, asset.uri,
+                                asset.frame_id, skill, emb, seed, (), 0.0, notes)
         banks = cluster_banks(banks, skill.ee_frame(emb)[2], augmented, skill.symmetric_hand)
         lap("rank", t)
         rejected = [c for c in everything if not c.validation.passed]
         return banks, rejected, tuple(timing)
 
-    def _optimize_all(self, asset_msg, emb, candidates, skill, counts, feedback, span, cancelled):
+    def _rejected(self, rejected, skill_banks, skill, emb, asset, partner, seed):
+        """The skill's rejected bank (core), in the frame its candidates' poses are in."""
+        if not skill.pairwise:
+            return rejected_bank(rejected, skill_banks, skill, emb, asset.asset_id, asset.uri, asset.frame_id, seed)
+        b = rejected_bank(rejected, skill_banks, skill, emb, asset.asset_id, asset.uri, partner.frame_id, seed)
+        return dataclasses.replace(b, notes=b.notes + (partner_note(partner),))
+
+    def _optimize_all(self, asset_msg, emb, candidates, skill, counts, feedback, span, cancelled,
+                      partner_msg=None):
         """(feasible, infeasible) core candidates after the optimizer pool."""
         out = self._pooled(self._optimizers, "optimize", asset_msg, emb, candidates,
-                           min(OPTIMIZE_CHUNK, skill.optimize_batch), skill, counts, feedback, span, cancelled)
+                           min(OPTIMIZE_CHUNK, skill.optimize_batch), skill, counts, feedback, span, cancelled,
+                           partner_msg)
         return ([c for c in out if c.stage >= STAGE_IK_FEASIBLE],
                 [c for c in out if c.stage < STAGE_IK_FEASIBLE])
 
-    def _validate_all(self, asset_msg, emb, feasible, skill, counts, feedback, span, cancelled):
+    def _validate_all(self, asset_msg, emb, feasible, skill, counts, feedback, span, cancelled, partner_msg=None):
         return self._pooled(self._validators, "validate", asset_msg, emb, feasible, self.cfg.validator_batch,
-                            skill, counts, feedback, span, cancelled)
+                            skill, counts, feedback, span, cancelled, partner_msg)
 
-    def _pooled(self, pool, stage, asset_msg, emb, candidates, limit, skill, counts, feedback, span, cancelled):
+    def _pooled(self, pool, stage, asset_msg, emb, candidates, limit, skill, counts, feedback, span, cancelled,
+                partner_msg=None):
         """``candidates`` through ``pool`` (in order), ``stage`` feedback moving through ``span`` as batches return.
 
         Batches hold at most ``limit`` candidates, and fewer when that leaves a worker without one: a
@@ -395,18 +516,18 @@ class CandidateNode(AANode):
                      fraction=lo + (hi - lo) * n_done / max(n_total, 1))
 
         return candidates_from_msg(pool.run(asset_msg, emb.name, candidates_msg(candidates), batch, progress,
-                                            cancelled, cost_class=skill.name))
+                                            cancelled, cost_class=skill.name, partner_msg=partner_msg))
 
-    def _previews(self, bag_path, asset, annotation, points, labels, parts, drawn):
-        """PNG pictures next to the bag; a drawing failure is logged, the annotation stands."""
+    def _previews(self, out_dir, asset, annotation, points, labels, parts, drawn):
+        """PNG pictures in ``out_dir`` (next to the bag); a drawing failure is logged, the annotation stands."""
         try:
             sketches = [(skill.name, [skill.sketch(c, emb) for b in skill_banks for c in b.candidates])
                         for skill, emb, skill_banks, _ in drawn]
             written = write_previews(
-                preview_dir(bag_path), asset, points, labels, parts,
+                out_dir, asset, points, labels, parts,
                 [keypoint_from_msg(k) for k in annotation.keypoints],
                 [region_from_msg(r) for r in annotation.regions], sketches)
-            self.get_logger().info(f"previews: {', '.join(p.name for p in written)}")
+            self.get_logger().info(f"previews of {asset.name} in {out_dir}: {', '.join(p.name for p in written)}")
         except Exception:  # pictures are for people; never lose a bank over one
             self.get_logger().warning(f"previews of {asset.name} failed: {traceback.format_exc()}")
 
@@ -418,6 +539,91 @@ class CandidateNode(AANode):
         while path.exists():
             path, k = base.with_name(f"{base.name}-{k}"), k + 1
         return path
+
+
+def default_skill_names(served: Sequence[str], partner_given: bool, registry) -> List[str]:
+    """A request without skills: the implemented skills ``served`` (by the embodiment) in ``registry``
+    order, the pairwise ones only when the request names a partner."""
+    return [name for name, s in registry.items() if name in served and (partner_given or not s.pairwise)]
+
+
+def same_uri(a: str, b: str) -> bool:
+    """``a`` and ``b`` spell the same local file (path or ``file://``); other URIs compare as text."""
+    try:
+        return os.path.normpath(file_uri_path(a)) == os.path.normpath(file_uri_path(b))
+    except AnnotateError:
+        return a == b
+
+
+def check_pairing(requested: Sequence[Skill], asset_uri: str, partner_uri: str, pairwise_known: Sequence[str]):
+    """A partner exactly when a pairwise skill is requested, and not the asset itself.
+
+    Raises
+    ------
+    ConfigError
+        A pairwise skill without ``partner_uri``, a ``partner_uri`` without a pairwise skill (``pairwise_known``
+        lists those there are), or a partner that is the asset.
+    """
+    pairwise = [s.name for s in requested if s.pairwise]
+    if not partner_uri:
+        if pairwise:
+            one = len(pairwise) == 1
+            raise ConfigError(f"skill{'' if one else 's'} {', '.join(pairwise)} {'is' if one else 'are'} pairwise: "
+                              f"name the passive object {'it acts' if one else 'they act'} on (partner_uri; "
+                              f"aa annotate ACTIVE --partner PASSIVE --skills {' '.join(pairwise)})")
+        return
+    if not pairwise:
+        known = (f"pairwise skills: {', '.join(pairwise_known)}" if pairwise_known
+                 else "no pairwise skill is implemented yet")
+        raise ConfigError(f"partner_uri {partner_uri!r} names a passive object, but no skill of the request "
+                          f"({', '.join(s.name for s in requested)}) is pairwise; {known}")
+    if same_uri(asset_uri, partner_uri):
+        raise ConfigError(f"partner_uri {partner_uri!r} is the asset itself: a pairwise skill acts with the asset "
+                          "on another object")
+
+
+def run_order(requested: Sequence[Skill], get: Callable[[str], Skill]) -> List[Skill]:
+    """The skills a request runs, in order: the non-pairwise ones as requested, then each holding skill a
+    pairwise one needs and the request lacks (``get`` looks it up), then the pairwise ones.
+
+    Raises
+    ------
+    ConfigError
+        A pairwise skill names no holding skill, or a pairwise one.
+    """
+    single = [s for s in requested if not s.pairwise]
+    for s in requested:
+        if not s.pairwise:
+            continue
+        if not s.holding_skill:
+            raise ConfigError(f"skill {s.name} is pairwise but names no holding_skill to hold the asset by")
+        if s.holding_skill not in {x.name for x in single}:
+            holder = get(s.holding_skill)
+            if holder.pairwise:
+                raise ConfigError(f"skill {s.name} holds the asset by {holder.name}, which is pairwise itself")
+            single.append(holder)
+    return single + [s for s in requested if s.pairwise]
+
+
+def pair_for(skill: Skill, banks: Sequence, asset: Asset, partner: Asset) -> tuple:
+    """(Pair, None) for pairwise ``skill``: ``partner`` and the retained candidates of its holding skill
+    in ``banks`` (core banks of ``asset``), best first; (None, why) when there is none to hold it by."""
+    grasps = ranked_candidates(banks, skill.holding_skill)
+    if not grasps:
+        return None, f"{skill.name}: no retained {skill.holding_skill} of {asset.name} to hold it by"
+    return Pair(partner=partner, grasps=tuple(grasps)), None
+
+
+def pairwise_bank_id(bank) -> str:
+    """``<asset>/<skill>/<active anchor>><passive anchor>/<embodiment>/<seed>``, path separators as ``_``."""
+    return (f"{bank.asset_id[:8]}/{bank.skill}/{bank.anchor_id.replace('/', '_')}/{bank.embodiment}/"
+            f"{bank.seed}")
+
+
+def partner_note(partner: Asset) -> str:
+    """The bank note naming a pairwise bank's partner."""
+    return (f"partner (passive object): {partner.name}, {partner.uri}, asset_id {partner.asset_id}; "
+            f"poses are in its frame {partner.frame_id}")
 
 
 def whole_asset_symmetry(annotation):

@@ -43,7 +43,8 @@ class PoolError(AnnotateError):
 class Workers:
     """A kind of worker: each serves ``srv`` at ``<prefix>/<worker id>/<suffix>``.
 
-    The request has ``asset``, ``embodiment`` and ``candidates``; the response
+    The request has ``asset``, ``embodiment``, ``candidates`` and ``partner`` (the passive
+    object of a pairwise skill, empty otherwise); the response
     ``success``, ``message`` and ``candidates`` in request order. ``word``
     names a worker in messages.
     """
@@ -116,11 +117,12 @@ class WorkerPool:
 
     def run(self, asset_msg, embodiment: str, candidates: list, batch: int,
             progress: Callable[[int, int], None], cancelled: Callable[[], bool],
-            cost_class: str = "") -> list:
+            cost_class: str = "", partner_msg=None) -> list:
         """The workers' answers for ``candidates`` (ActionCandidate messages), in input order.
 
         Batches of one ``cost_class`` (the skill) and embodiment are judged stragglers
-        against each other only.
+        against each other only. ``partner_msg`` (an Asset message) goes with every batch of a
+        pairwise skill; None leaves the request's ``partner`` empty.
         """
         log = self._node.get_logger()
         word = self.kind.word
@@ -156,6 +158,8 @@ class WorkerPool:
                         start = pending.popleft()
                         req = self.kind.srv.Request(asset=asset_msg, embodiment=embodiment,
                                                     candidates=candidates[start:start + batch])
+                        if partner_msg is not None:
+                            req.partner = partner_msg
                         inflight[w] = (start, client.call_async(req), time.monotonic())
                 for w, (start, future, t0) in list(inflight.items()):
                     n = len(candidates[start:start + batch])

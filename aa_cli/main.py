@@ -1,6 +1,7 @@
 """`aa`: annotate assets, run the graph, inspect and replay bags.
 
-    aa annotate ASSET... [--skills grasp] [--embodiment franka_panda] [--out DIR] [--seed N] [--json]
+    aa annotate ASSET... [--partner PASSIVE] [--skills grasp] [--embodiment franka_panda] [--out DIR] [--seed N]
+                [--json]
     aa rollout BAG_OR_ASSET [--episodes N] [--seed S] [--baseline] [--workers W] [--json]
     aa up [--domain N] [--validators N] [--optimizers N] [--asset-root DIR]...
     aa bank BAG
@@ -20,6 +21,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import signal
 import sys
 import threading
@@ -31,19 +33,53 @@ from .graph import Graph
 from .session import BatchRunner, GraphSession, as_bag, collect_rollouts, ros_argv
 
 
-def expand_assets(items) -> list:
-    """Paths, globs, and list files (``@file`` or ``*.txt``: one asset per line, # comments)."""
+# splits a list file's line "ACTIVE --partner PASSIVE"; a path may hold spaces, so no shell-style split
+PARTNER_FLAG = re.compile(r"(?:^|\s+)--partner(?:\s+|$)")
+
+
+def expand_assets(items, partner: str = None) -> list:
+    """Paths, globs, and list files (``@file`` or ``*.txt``: one asset per line, # comments).
+
+    A list file's line may be ``ACTIVE --partner PASSIVE`` (paths relative to the list file): that
+    item is the tuple ``(active, passive)``. ``partner`` (``--partner``) pairs every other item with
+    it. Items without a partner stay path strings.
+
+    Raises
+    ------
+    OSError
+        A list file cannot be read.
+    ValueError
+        A list file's line has ``--partner`` but no path on one side of it.
+    """
     out = []
+
+    def add(active, passive):
+        out.append((active, passive) if passive else active)
+
     for item in items:
         if item.startswith("@") or item.endswith((".txt", ".list")):
             listing = pathlib.Path(item.lstrip("@"))
-            lines = listing.read_text().splitlines()
             base = listing.parent
-            out.extend(str(base / l.strip()) if not pathlib.Path(l.strip()).is_absolute() else l.strip()
-                       for l in lines if l.strip() and not l.strip().startswith("#"))
+
+            def near(path):
+                return path if pathlib.Path(path).is_absolute() else str(base / path)
+
+            for number, line in enumerate(listing.read_text().splitlines(), 1):
+                line = line.strip()
+                if not line or line.startswith("#"):
+                    continue
+                sides = PARTNER_FLAG.split(line, maxsplit=1)
+                if len(sides) == 1:
+                    add(near(line), partner)
+                    continue
+                active, passive = (s.strip() for s in sides)
+                if not active or not passive:
+                    raise ValueError(f"{listing}:{number}: {line!r}: write ACTIVE --partner PASSIVE")
+                add(near(active), near(passive))
             continue
         matches = sorted(glob.glob(item)) if any(ch in item for ch in "*?[") else []
-        out.extend(matches or [item])
+        for path in matches or [item]:
+            add(path, partner)
     return out
 
 
@@ -51,9 +87,12 @@ def cmd_annotate(args) -> int:
     from aa_core.banks.metrics import format_rows, skill_rows
 
     try:
-        assets = expand_assets(args.assets)
+        assets = expand_assets(args.assets, args.partner)
     except OSError as exc:
         print(f"error: cannot read asset list: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"error: asset list: {exc}", file=sys.stderr)
         return 2
     if not assets:
         print("error: no assets given", file=sys.stderr)
@@ -74,7 +113,8 @@ def cmd_annotate(args) -> int:
         sys.stdout.write("\n")
     else:
         for r in reports:
-            print(r["_table"] if r["success"] else f"{r['asset']}: FAILED: {r['message']}")
+            with_partner = f" (partner {r['partner']})" if r["partner"] else ""
+            print(r["_table"] if r["success"] else f"{r['asset']}{with_partner}: FAILED: {r['message']}")
             if r["success"]:
                 print(f"bag: {r['bag_path']}")
         if len(reports) > 1:
@@ -295,8 +335,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mesh or URDF paths, globs, or list files (@file or *.txt, one asset per line)")
     first = skills.implemented()[0]
     executable = [s for s in skills.implemented() if skills.get(s).executor]
-    a.add_argument("--skills", nargs="+", default=[first], metavar="SKILL",
-                   help=f"skill families: {', '.join(skills.implemented())} (default: {first})")
+    a.add_argument("--partner", default=None, metavar="PASSIVE",
+                   help="passive object the pairwise skills act on with each asset (a peg's hole, a mug's "
+                        "rack); a list file's line may name its own: ACTIVE --partner PASSIVE")
+    a.add_argument("--skills", nargs="+", default=None, metavar="SKILL",
+                   help=f"skill families: {', '.join(skills.implemented())} (default: {first}; for an asset "
+                        "with a partner: the pairwise skills)")
     a.add_argument("--embodiment", default="", help="embodiment name under config/embodiments")
     a.add_argument("--out", default="annotations",
                    help="folder for bags when this command starts the graph (default ./annotations)")

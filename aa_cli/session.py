@@ -147,15 +147,47 @@ class TrackedGoal:
         return None
 
 
+def split_item(item) -> tuple:
+    """(active asset, partner or None) of a batch item: a path, or an ``(active, partner)`` pair."""
+    if isinstance(item, (tuple, list)):
+        active, partner = item
+        return str(active), (str(partner) if partner else None)
+    return str(item), None
+
+
+def uri_of(path_text: str) -> str:
+    """What a request names: the resolved path of an existing file, else the text as given (a URI)."""
+    path = pathlib.Path(path_text).expanduser()
+    return str(path.resolve()) if path.exists() else path_text
+
+
+def item_skills(skills, partner) -> list:
+    """The skills a batch item asks for: ``skills`` (``--skills``) if given, else the first
+    implemented skill, or for an item with a partner the pairwise ones (the first if none is
+    implemented yet: the coordinator then says that a partner needs a pairwise skill)."""
+    from aa_core import skills as registry
+
+    if skills:
+        return list(skills)
+    first = [registry.implemented()[0]]
+    if partner is None:
+        return first
+    return [name for name, s in registry.REGISTRY.items() if s.pairwise] or first
+
+
 def asset_folders(inputs) -> list:
-    """The folders of the assets and bags a command was given, and of the assets a bag's banks name."""
+    """The folders of the assets and bags a command was given, and of the assets a bag's banks name.
+
+    An input may be an ``(active, partner)`` pair (see :class:`BatchRunner`): both count.
+    """
     from aa_core.assets.roots import file_uri_path
     from aa_core.errors import AssetError
     from aa_ros import qos
     from aa_ros.bag import read_messages
 
     folders = []
-    for item in inputs:
+    flat = [p for item in inputs for p in split_item(item) if p]
+    for item in flat:
         path = pathlib.Path(item).expanduser().resolve()
         bag = as_bag(item)
         if bag is None:
@@ -371,9 +403,11 @@ def progress_bar(finished: int, fractions, total: int, width: int = 30) -> str:
 class BatchRunner:
     """Keeps up to ``--parallel`` annotate goals in flight and shows one progress line.
 
-    A goal is sent only while the coordinator is on the graph; one whose
-    coordinator goes away is reported failed (see :class:`TrackedGoal`) and
-    the batch goes on once a coordinator is back.
+    ``assets`` are batch items: an asset path, or an ``(active, partner)`` pair whose partner
+    (the passive object of pairwise skills) goes with the goal as ``partner_uri``. A goal is
+    sent only while the coordinator is on the graph; one whose coordinator goes away is
+    reported failed (see :class:`TrackedGoal`) and the batch goes on once a coordinator is back.
+    Each report names its ``asset`` (the active one, as given) and ``partner`` (None without one).
     """
 
     def __init__(self, session, args, assets):
@@ -395,8 +429,6 @@ class BatchRunner:
         progress(f"[{bar}] {self.finished}/{n}  {active}")
 
     def run(self) -> list:
-        from aa_interfaces.action import Annotate
-
         queue = list(enumerate(self.assets))
         inflight = {}
         reports = [None] * len(self.assets)
@@ -405,39 +437,37 @@ class BatchRunner:
             now = time.monotonic()
             ready = self.client.server_is_ready()
             while queue and ready and len(inflight) < max(1, self.args.parallel):
-                i, asset = queue.pop(0)
-                path = pathlib.Path(asset).expanduser()
-                name = path.name
-                goal = Annotate.Goal(asset_uri=str(path.resolve()) if path.exists() else asset,
-                                     skills=self.args.skills, embodiment=self.args.embodiment or "",
-                                     seed=self.args.seed, candidate_budget=self.args.budget)
+                i, item = queue.pop(0)
+                goal, name = self.goal(item)
                 self.status[name] = ("queued", 0.0)
 
                 def on_feedback(msg, name=name):
                     self.status[name] = (msg.feedback.stage, msg.feedback.fraction)
                     self._draw()
 
-                inflight[i] = (asset, name, TrackedGoal(self.client, self.watch, goal, on_feedback,
-                                                        "the coordinator", f"annotating {asset}"))
+                asset, partner = split_item(item)
+                doing = f"annotating {asset}" + (f" with partner {partner}" if partner else "")
+                inflight[i] = (item, name, TrackedGoal(self.client, self.watch, goal, on_feedback,
+                                                       "the coordinator", doing))
             if queue and not inflight and not ready:
                 no_server_since = no_server_since or now
                 if now - no_server_since > SERVER_GONE_TIMEOUT:
-                    for i, asset in queue:
-                        reports[i] = self._report(asset, False, f"no coordinator on the graph for "
+                    for i, item in queue:
+                        reports[i] = self._report(item, False, f"no coordinator on the graph for "
                                                   f"{SERVER_GONE_TIMEOUT:.0f} s; not annotated", None)
                     queue.clear()
             else:
                 no_server_since = None
-            for i, (asset, name, tracked) in list(inflight.items()):
+            for i, (item, name, tracked) in list(inflight.items()):
                 try:
                     response = tracked.poll()
                 except GoalLost as exc:
-                    reports[i] = self._report(asset, False, str(exc), None)
+                    reports[i] = self._report(item, False, str(exc), None)
                 else:
                     if response is None:
                         continue
                     result = response.result
-                    reports[i] = self._report(asset, bool(result.success), result.message, result)
+                    reports[i] = self._report(item, bool(result.success), result.message, result)
                 del inflight[i]
                 self.status.pop(name, None)
                 self.finished += 1
@@ -447,15 +477,29 @@ class BatchRunner:
             sys.stderr.write("\n")
         return reports
 
-    def _report(self, asset, success, message, result) -> dict:
+    def goal(self, item) -> tuple:
+        """(Annotate goal, progress name) of a batch item."""
+        from aa_interfaces.action import Annotate
+
+        asset, partner = split_item(item)
+        name = pathlib.Path(asset).name + (f"+{pathlib.Path(partner).name}" if partner else "")
+        goal = Annotate.Goal(asset_uri=uri_of(asset), skills=item_skills(self.args.skills, partner),
+                             embodiment=self.args.embodiment or "", seed=self.args.seed,
+                             candidate_budget=self.args.budget, partner_uri=uri_of(partner) if partner else "")
+        return goal, name
+
+    def _report(self, item, success, message, result) -> dict:
+        asset, partner = split_item(item)
         banks = list(result.banks) if result is not None else []
-        pairs = pair_figures(asset, list(self.args.skills), success, banks)
-        report = {"asset": asset, "success": success, "message": message,
+        # the skills asked for, then any the coordinator ran for them (a pairwise skill's holding skill)
+        skills = list(dict.fromkeys([*item_skills(self.args.skills, partner), *(b.skill for b in banks)]))
+        pairs = pair_figures(asset, skills, success, banks)
+        report = {"asset": asset, "partner": partner, "success": success, "message": message,
                   "bag_path": result.bag_path if result is not None else "",
                   "skills": figures_json(pairs), "_pairs": pairs,
-                  "_table": format_asset(asset, pairs)}
+                  "_table": format_asset(asset + (f" (partner {partner})" if partner else ""), pairs)}
         if result is not None and success:
-            report["movable_parts"] = part_figures(result, list(self.args.skills))
+            report["movable_parts"] = part_figures(result, skills)
             report["annotation"] = annotation_summary(result.annotation, result.bag_path)
             report["_table"] += "\n" + format_annotation(report["annotation"])
         if self.args.json:

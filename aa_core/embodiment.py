@@ -470,6 +470,32 @@ def check_bounds(params, where: str, names: Tuple[str, ...], low: float, strict:
             raise ConfigError(f"{where}.{name}: must be {'>' if strict else '>='} {low}, got {value}")
 
 
+def parallel_jaw_block(emb: EmbodimentFile, skill: str, blocks: Tuple[str, ...]) -> Tuple[Gripper, dict, str]:
+    """(the parallel-jaw gripper serving ``skill``, the skill's block, where the block is) of ``emb``.
+
+    Raises
+    ------
+    ConfigError
+        The effector is not a parallel-jaw gripper, or the block is not a
+        mapping of exactly ``blocks``.
+    """
+    ee_name, ee = emb.end_effector(skill)
+    where = f"{emb.source}: end_effectors.{ee_name}"
+    if ee.get("kind") != PARALLEL_JAW:
+        raise ConfigError(f"{where}: skill {skill!r} needs a {PARALLEL_JAW} end effector, "
+                          f"got kind {ee.get('kind')!r}")
+    gripper = build_block(Gripper, {"name": ee_name, **ee}, where, ignore=("kind", "skills"))
+    block = emb.skill_blocks[skill]
+    here = f"{emb.source}: skills.{skill}"
+    if not isinstance(block, dict):
+        raise ConfigError(f"{here}: expected a mapping")
+    extra = sorted(set(block) - set(blocks))
+    missing = [k for k in blocks if k not in block]
+    if missing or extra:
+        raise ConfigError(f"{here}: missing blocks {missing}, unknown {extra}")
+    return gripper, block, here
+
+
 def parallel_jaw_view(emb: EmbodimentFile, skill: str, optional_blocks: Tuple[str, ...] = ()) -> Embodiment:
     """The :class:`Embodiment` of a parallel-jaw skill: its gripper and its block.
 
@@ -482,21 +508,8 @@ def parallel_jaw_view(emb: EmbodimentFile, skill: str, optional_blocks: Tuple[st
         The effector serving ``skill`` is not a parallel-jaw gripper, or a
         block is missing, unknown or out of range.
     """
-    ee_name, ee = emb.end_effector(skill)
-    where = f"{emb.source}: end_effectors.{ee_name}"
-    if ee.get("kind") != PARALLEL_JAW:
-        raise ConfigError(f"{where}: skill {skill!r} needs a {PARALLEL_JAW} end effector, "
-                          f"got kind {ee.get('kind')!r}")
-    gripper = build_block(Gripper, {"name": ee_name, **ee}, where, ignore=("kind", "skills"))
-    block = emb.skill_blocks[skill]
-    here = f"{emb.source}: skills.{skill}"
-    if not isinstance(block, dict):
-        raise ConfigError(f"{here}: expected a mapping")
     wanted = ("validation", "generation") + tuple(optional_blocks)
-    extra = sorted(set(block) - set(wanted))
-    missing = [k for k in wanted if k not in block]
-    if missing or extra:
-        raise ConfigError(f"{here}: missing blocks {missing}, unknown {extra}")
+    gripper, block, here = parallel_jaw_block(emb, skill, wanted)
     kinds = {"validation": LiftProtocol, "generation": GraspGeneration, "augmentation": Augmentation,
              "robustness": RobustnessProtocol}
     view = Embodiment(name=emb.name, skill=skill, gripper=gripper, source=emb.source,

@@ -4,8 +4,8 @@ Serves /aa/optimizers/<worker_id>/optimize_candidates; the coordinator shards
 candidates over every worker on the ROS domain by that name pattern, as it does
 over the validators, so optimizers started on other hosts join the pool by
 starting this node. Each candidate goes through its skill's template
-(``Skill.optimize``); what a skill needs per embodiment (its collision model) is
-built once and kept.
+(``Skill.optimize``; a pairwise skill's also gets the request's passive partner);
+what a skill needs per embodiment (its collision model) is built once and kept.
 """
 from __future__ import annotations
 
@@ -15,10 +15,11 @@ import threading
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from aa_core import skills
+from aa_core.errors import ConfigError
 from aa_interfaces.srv import OptimizeCandidates
 from aa_ros import qos
 from aa_ros.base import AANode
-from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg
+from aa_ros.conversions import asset_from_msg, candidates_from_msg, candidates_msg, partner_from_msg
 from aa_ros.spin import answer_errors, run_node
 
 
@@ -48,13 +49,22 @@ class OptimizerNode(AANode):
         emb_file = self.embodiment(request.embodiment)
         candidates = candidates_from_msg(request.candidates)
         asset = asset_from_msg(request.asset)
+        partner = partner_from_msg(request.partner)
+        plan = [(skills.get(name), name) for name in dict.fromkeys(c.skill for c in candidates)]
+        for skill, name in plan:
+            if skill.pairwise and partner is None:
+                raise ConfigError(f"skill {name} is pairwise: the request carries no partner")
         out = [None] * len(candidates)
-        for name in dict.fromkeys(c.skill for c in candidates):
-            skill = skills.get(name)
+        for skill, name in plan:
             emb = skill.configure(emb_file)
             idx = [i for i, c in enumerate(candidates) if c.skill == name]
-            for i, c in zip(idx, skill.optimize([candidates[i] for i in idx], asset, emb,
-                                                self._model(skill, emb), self._log)):
+            mine = [candidates[i] for i in idx]
+            if skill.pairwise:
+                done = skill.optimize(mine, asset, emb, self._model(skill, emb), self._log, partner=partner)
+            else:
+                # called exactly as before pairwise skills existed: their signature need not change
+                done = skill.optimize(mine, asset, emb, self._model(skill, emb), self._log)
+            for i, c in zip(idx, done):
                 out[i] = c
         response.success = True
         response.candidates = candidates_msg(out)

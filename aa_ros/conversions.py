@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import array
-from typing import Iterable, Sequence
+from typing import Iterable, Optional, Sequence
 
 import numpy as np
 from geometry_msgs.msg import Point, Pose as PoseMsg, Vector3
@@ -81,6 +81,11 @@ def asset_from_msg(m: M.Asset) -> S.Asset:
                    warnings=tuple(m.warnings), joints=tuple(joint_from_msg(j) for j in m.joints),
                    part_links=tuple(m.collision_part_links), part_names=tuple(m.collision_part_names),
                    skipped_joints=tuple(m.skipped_joints))
+
+
+def partner_from_msg(m: M.Asset) -> Optional[S.Asset]:
+    """A request's passive partner (pairwise skills), or None when it names none (empty ``asset_id``)."""
+    return asset_from_msg(m) if m.asset_id else None
 
 
 def joint_msg(j: S.JointModel) -> M.ArticulatedJoint:

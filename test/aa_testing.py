@@ -134,15 +134,20 @@ def viewer_topics() -> set:
 def run_stages(skill, emb, asset, anchors, budget: int, validate: int, log):
     """A skill's generate -> optimize -> validate on ``asset``, the first ``validate`` feasible
     candidates simulated: (generated, optimized, feasible, validated)."""
-    from aa_core.schema import STAGE_IK_FEASIBLE
+    from aa_core.skills.pairwise.inprocess import run_stages as run
 
-    generated = skill.generate(asset, emb, budget, 0, anchors, log)
-    optimized = skill.optimize(generated, asset, emb, skill.optimizer_model(emb), log)
-    feasible = [c for c in optimized if c.stage >= STAGE_IK_FEASIBLE][:validate]
-    world = skill.world(emb, log)
-    try:
-        world.set_object(asset)
-        validated = skill.validate(world, feasible, "test", emb)
-    finally:
-        world.close()
-    return generated, optimized, feasible, validated
+    return run(skill, emb, asset, anchors, budget, validate, 0, log)
+
+
+def retained_grasps(asset, budget: int = 300, keep: int = 200, log=None):
+    """The grasp skill's validated candidates on ``asset``, best first (:func:`aa_core.skills.pairwise.inprocess.retained_grasps`)."""
+    from aa_core.skills.pairwise.inprocess import retained_grasps as run
+
+    return run(asset, skill_view("grasp"), budget, keep, log)
+
+
+def run_pair_stages(skill, active, partner, grasps, budget: int, validate: int, seed: int = 0, log=None):
+    """A pairwise skill's generate -> optimize -> validate: (generated, optimized, validated)."""
+    from aa_core.skills.pairwise.inprocess import run_pair_stages as run
+
+    return run(skill, skill_view(skill.name), active, partner, grasps, budget, validate, seed, log)

@@ -205,31 +205,52 @@ def _convex_pieces(mesh: trimesh.Trimesh, where: str, warnings: List[str]) -> Li
 
     The pieces of a collision mesh written for a physics engine are already
     convex; for anything else the hull is an approximation and we say so.
+    A "face soup", where every triangle comes out as a body of its own (e.g.
+    pybullet_data's ``toys/cube.obj``: two coincident copies of one cube, so
+    every edge has four faces and no face has a manifold neighbour), yields no
+    piece; its vertices are then welded, duplicate faces dropped and it is
+    split again. A mesh that gives pieces on the first split is left as it is.
     """
+    def hulls(bodies):
+        pieces = []
+        approximated = opened = flat = degenerate = 0
+        for body in bodies:
+            centred = body.vertices - body.vertices.mean(axis=0)
+            if len(body.faces) < 4 or np.linalg.svd(centred, compute_uv=False)[-1] <= 1e-9 * max(
+                    1.0, np.abs(centred).max()):
+                flat += 1  # a lid or label modelled as a sheet: nothing to grasp around
+                continue
+            try:
+                hull = body.convex_hull
+            except MemoryError:
+                raise
+            except Exception:  # qhull fails on degenerate bodies with many types
+                degenerate += 1
+                continue
+            if hull.volume <= 1e-12:
+                flat += 1
+                continue
+            if not body.is_watertight:
+                opened += 1
+            elif abs(body.volume) < 0.9 * hull.volume:
+                approximated += 1
+            pieces.append(hull)
+        return pieces, (flat, degenerate, approximated, opened)
+
     bodies = mesh.split(only_watertight=False, repair=False) if len(mesh.faces) > 1 else [mesh]
-    pieces = []
-    approximated = opened = flat = degenerate = 0
-    for body in bodies:
-        centred = body.vertices - body.vertices.mean(axis=0)
-        if len(body.faces) < 4 or np.linalg.svd(centred, compute_uv=False)[-1] <= 1e-9 * max(
-                1.0, np.abs(centred).max()):
-            flat += 1  # a lid or label modelled as a sheet: nothing to grasp around
-            continue
-        try:
-            hull = body.convex_hull
-        except MemoryError:
-            raise
-        except Exception:  # qhull fails on degenerate bodies with many types
-            degenerate += 1
-            continue
-        if hull.volume <= 1e-12:
-            flat += 1
-            continue
-        if not body.is_watertight:
-            opened += 1
-        elif abs(body.volume) < 0.9 * hull.volume:
-            approximated += 1
-        pieces.append(hull)
+    pieces, counts = hulls(bodies)
+    if not pieces and len(bodies) == len(mesh.faces) > 1:
+        welded = mesh.copy()
+        welded.merge_vertices(merge_tex=True, merge_norm=True)
+        welded.update_faces(welded.unique_faces())
+        welded.remove_unreferenced_vertices()
+        rebodies = welded.split(only_watertight=False, repair=False) if len(welded.faces) > 1 else [welded]
+        repieces, recounts = hulls(rebodies)
+        if repieces:
+            warnings.append(f"{where}: every face was a body of its own: welded coincident vertices and "
+                            f"dropped {len(mesh.faces) - len(welded.faces)} duplicate face(s)")
+            pieces, counts = repieces, recounts
+    flat, degenerate, approximated, opened = counts
     if flat:
         warnings.append(f"{where}: skipped {flat} flat piece(s)")
     if degenerate:

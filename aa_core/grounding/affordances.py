@@ -33,7 +33,9 @@ from aa_core.grounding.symmetry import canonical_sign
 
 AFFORDANCES = ("grasp-for-use", "grasp-for-stability", "support", "opening", "hook-able loop",
                # the movable parts of articulated assets (aa_core.grounding.articulated)
-               "grasp-for-opening", "push-to-close", "edge-for-opening")
+               "grasp-for-opening", "push-to-close", "edge-for-opening",
+               # the passive side of insertion (aa_core.skills.insertion): a hole, socket or slot
+               "insert-into")
 
 
 def affordance_skills(affordance: str) -> Tuple[str, ...]:

@@ -63,6 +63,9 @@ CHECK_EVERY = 10
 MIN_JERK_PEAK_ACC = 10.0 / np.sqrt(3.0)
 _IDENTITY = (0.0, 0.0, 0.0, 1.0)
 _MESH_FILES = itertools.count()
+# PyBullet's createCollisionShapeArray keeps the first 16 children of a compound and drops the rest
+# without a word; an asset with more pieces is built from a URDF, whose reader has no such limit
+MAX_COMPOUND_PIECES = 16
 
 
 # ----------------------------------------------------------------------------
@@ -616,6 +619,7 @@ class HandWorld(DirectWorld):
         self._emb, self._g, self._v = emb, emb.gripper, emb.validation
         self.log = logger
         self.obj, self.asset = -1, None
+        self._urdf_count = 0
         self.obj_rest = (np.zeros(3), np.array(_IDENTITY))
         self._gravity = None
         self._non_contact = None
@@ -654,24 +658,62 @@ class HandWorld(DirectWorld):
         if not asset.mass > 0.0 or not np.isfinite(asset.mass):
             raise AssetError(f"asset {asset.asset_id}: mass must be > 0, got {asset.mass}")
         cid = self.cid
-        shape, com, moments, axes = self._shapes.get(asset, keep=self.asset.asset_id if self.asset else "")
-        if self.obj >= 0:
-            p.removeBody(self.obj, physicsClientId=cid)
-            self.obj, self.asset = -1, None
-        body = p.createMultiBody(
-            baseMass=float(asset.mass), baseCollisionShapeIndex=shape, baseVisualShapeIndex=-1,
-            basePosition=[0.0, 0.0, 0.0], baseOrientation=list(_IDENTITY),
-            baseInertialFramePosition=com.tolist(),
-            baseInertialFrameOrientation=matrix_to_quat(axes).tolist(), physicsClientId=cid)
-        if body < 0:
-            raise SimulationError(f"PyBullet could not create the body of asset {asset.asset_id}")
-        p.changeDynamics(body, -1, lateralFriction=self._v.lateral_friction,
-                         localInertiaDiagonal=moments.tolist(), physicsClientId=cid)
+        if len(asset.collision_parts) > MAX_COMPOUND_PIECES:
+            self._remove_object()
+            body = self.urdf_body(asset, fixed=False)
+            p.changeDynamics(body, -1, lateralFriction=self._v.lateral_friction, physicsClientId=cid)
+        else:
+            shape, com, moments, axes = self._shapes.get(asset, keep=self.asset.asset_id if self.asset else "")
+            self._remove_object()
+            body = p.createMultiBody(
+                baseMass=float(asset.mass), baseCollisionShapeIndex=shape, baseVisualShapeIndex=-1,
+                basePosition=[0.0, 0.0, 0.0], baseOrientation=list(_IDENTITY),
+                baseInertialFramePosition=com.tolist(),
+                baseInertialFrameOrientation=matrix_to_quat(axes).tolist(), physicsClientId=cid)
+            if body < 0:
+                raise SimulationError(f"PyBullet could not create the body of asset {asset.asset_id}")
+            p.changeDynamics(body, -1, lateralFriction=self._v.lateral_friction,
+                             localInertiaDiagonal=moments.tolist(), physicsClientId=cid)
         self.obj, self.asset = body, asset
         pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         self.obj_rest = (np.asarray(pos), np.asarray(orn))
         self.log.debug("object %s: %d convex parts, mass %.3f kg", asset.asset_id,
                        len(asset.collision_parts), asset.mass)
+
+    def _remove_object(self) -> None:
+        if self.obj >= 0:
+            p.removeBody(self.obj, physicsClientId=self.cid)
+            self.obj, self.asset = -1, None
+
+    def urdf_body(self, asset: Asset, fixed: bool) -> int:
+        """``asset`` as one rigid body at its own frame, from a URDF of its convex pieces (no piece limit)."""
+        self._urdf_count += 1
+        folder = self._tmp / f"body_{self._urdf_count}"
+        folder.mkdir()
+        hulls = convex_pieces(asset, self.log)
+        root = ET.Element("robot", name="body")
+        link = ET.SubElement(root, "link", name="base")
+        moments, axes = convex_inertia(hulls, float(asset.mass), asset.center_of_mass)
+        inertial = ET.SubElement(link, "inertial")
+        rpy = trimesh.transformations.euler_from_matrix(axes, "sxyz")
+        ET.SubElement(inertial, "origin", xyz=" ".join(map(repr, map(float, asset.center_of_mass))),
+                      rpy=" ".join(map(repr, map(float, rpy))))
+        ET.SubElement(inertial, "mass", value=repr(0.0 if fixed else float(asset.mass)))
+        ET.SubElement(inertial, "inertia", ixx=repr(float(moments[0])), iyy=repr(float(moments[1])),
+                      izz=repr(float(moments[2])), ixy="0", ixz="0", iyz="0")
+        for k, hull in enumerate(hulls):
+            path = folder / f"piece_{k}.obj"
+            write_obj(path, hull)
+            ET.SubElement(ET.SubElement(ET.SubElement(link, "collision"), "geometry"), "mesh", filename=str(path))
+        # PyBullet's URDF reader fails on very long lines
+        ET.indent(root)
+        urdf = folder / "body.urdf"
+        urdf.write_text(ET.tostring(root, encoding="unicode"))
+        body = p.loadURDF(str(urdf), useFixedBase=fixed, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                          physicsClientId=self.cid)
+        if body < 0:
+            raise SimulationError(f"PyBullet could not build the body of asset {asset.asset_id}")
+        return body
 
     def obj_pose(self) -> Tuple[np.ndarray, np.ndarray]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)

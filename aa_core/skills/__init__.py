@@ -18,8 +18,11 @@ from aa_core.skills.bi_grasp.skill import SKILL as _bi_grasp
 from aa_core.skills.dex_grasp.skill import SKILL as _dex_grasp
 from aa_core.skills.bi_dex_grasp.skill import SKILL as _bi_dex_grasp
 from aa_core.skills.articulation.skill import SKILL as _articulation
+from aa_core.skills.insertion.skill import SKILL as _insertion
+from aa_core.skills.hanging.skill import SKILL as _hanging
 
-REGISTRY: Dict[str, Skill] = {s.name: s for s in (_grasp, _bi_grasp, _dex_grasp, _bi_dex_grasp, _articulation)}
+REGISTRY: Dict[str, Skill] = {s.name: s for s in (_grasp, _bi_grasp, _dex_grasp, _bi_dex_grasp, _articulation,
+                                                  _insertion, _hanging)}
 
 
 def implemented() -> Tuple[str, ...]:

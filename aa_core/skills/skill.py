@@ -47,11 +47,32 @@ class PaperFigures:
     clusters: Optional[float] = None
 
 
+@dataclass(frozen=True)
+class Pair:
+    """What a pairwise skill (insertion, hanging) works on beyond the active asset.
+
+    Attributes
+    ----------
+    partner : Asset
+        The passive object (the hole, socket, hook or rack), fixed at the
+        origin of its own frame; a pairwise bank's poses are in that frame.
+    grasps : tuple of Candidate
+        Retained candidates of the skill's :attr:`Skill.holding_skill` on the
+        active asset, best first: a pairwise candidate holds the active object
+        by one of them and names it.
+    """
+
+    partner: Asset
+    grasps: Tuple[Candidate, ...] = ()
+
+
 class SkillWorld(Protocol):
     """A validation world (one PyBullet client) that a validator keeps between requests."""
 
     def set_object(self, asset: Asset) -> None:
         """Build ``asset``'s body in the world, replacing the current one."""
+
+    # a pairwise skill's world also has ``set_partner(partner: Asset)``: the passive body, fixed
 
     def close(self) -> None:
         """Release the physics client."""
@@ -84,6 +105,16 @@ class Skill(abc.ABC):
         takes long per candidate asks for smaller requests, which keeps each
         within the coordinator's service timeout and lets a cancel land
         between them.
+    pairwise : bool
+        The skill acts with an active asset on a passive partner (a request
+        must name one). Its stages get the partner (``pair`` / ``partner``
+        arguments below), its world :meth:`set_partner`, its candidates'
+        ``anchor_id`` names the (active, passive) anchor pair and their poses
+        are in the partner's frame.
+    holding_skill : str
+        For a pairwise skill, the skill whose retained candidates on the
+        active asset hold it (:attr:`Pair.grasps`); the coordinator runs it
+        first when the request does not ask for it.
     """
 
     name: str = ""
@@ -93,6 +124,8 @@ class Skill(abc.ABC):
     executor: Optional[str] = None
     symmetric_hand: bool = True
     optimize_batch: int = 1000
+    pairwise: bool = False
+    holding_skill: str = ""
 
     # -- configuration ------------------------------------------------------
 
@@ -110,8 +143,14 @@ class Skill(abc.ABC):
 
     @abc.abstractmethod
     def generate(self, asset: Asset, emb: Any, budget: int, seed: int,
-                 anchors: AnchorLabels, logger: logging.Logger) -> List[Candidate]:
-        """At most ``budget`` candidates on the anchors, deterministic in ``seed``."""
+                 anchors: Optional[AnchorLabels], logger: logging.Logger,
+                 pair: Optional[Pair] = None) -> List[Candidate]:
+        """At most ``budget`` candidates on the anchors, deterministic in ``seed``.
+
+        A pairwise skill gets ``pair`` (and may get ``anchors=None``: it finds
+        its frames in the geometry); it raises :class:`~aa_core.errors.AnnotateError`
+        naming what is missing when no (active, passive) pair is compatible.
+        """
 
     @abc.abstractmethod
     def optimizer_model(self, emb: Any) -> Any:
@@ -119,7 +158,7 @@ class Skill(abc.ABC):
 
     @abc.abstractmethod
     def optimize(self, candidates: Sequence[Candidate], asset: Asset, emb: Any, model: Any,
-                 logger: logging.Logger) -> List[Candidate]:
+                 logger: logging.Logger, partner: Optional[Asset] = None) -> List[Candidate]:
         """Template/trajectory and geometry check of each candidate (same order, same ids).
 
         A feasible candidate leaves at ``STAGE_IK_FEASIBLE`` or later, an
@@ -136,7 +175,7 @@ class Skill(abc.ABC):
         """Simulate each candidate in ``world`` (its object already set); same order, same ids."""
 
     def augment(self, asset: Asset, validated: Sequence[Candidate], emb: Any, seed: int,
-                symmetry: Optional[SymmetryAxis]) -> List[Candidate]:
+                symmetry: Optional[SymmetryAxis], partner: Optional[Asset] = None) -> List[Candidate]:
         """New candidates derived from validated ones (they are optimized and validated again)."""
         return []
 

@@ -8,7 +8,7 @@
     end_effectors:
       panda_hand:                          # the Panda hand as a floating parallel-jaw gripper
         kind: parallel_jaw
-        skills: [grasp, bi_grasp, articulation]  # bi_grasp: two copies of this hand
+        skills: [grasp, bi_grasp, articulation, insertion, hanging]  # bi_grasp: two copies of this hand
         # "pybullet_data://" resolves inside the installed pybullet_data package.
         urdf: pybullet_data://franka_panda/panda.urdf
         ee_link: panda_hand                  # link whose pose a grasp gives
@@ -129,6 +129,86 @@
           rotation_sigma: 0.15                 # rad about the approach
           pull_sigma: 0.10                     # rad of pull direction tilt
           range_scale: 0.85                    # joint change x U[0.85, 1.15], clipped to the limits
+      insertion:                           # a held peg into a fixed hole (aa_core/skills/insertion)
+        validation:                            # one trial (aa_core/physics/pair_world.py)
+          protocol: floating_gripper_insertion
+          lateral_friction: 0.5                # hand, peg and hole (a machined part, not a rubber pad)
+          time_step: 0.004166666666666667      # 240 Hz
+          finger_open: 0.04                    # per-finger joint position before closing on the peg
+          close_steps: 40                      # gravity off
+          hold_steps: 30
+          motion_steps: 240                    # the whole path: pre-insertion, entry, depth
+          motion_force: 40.0                   # N at most from the gripper's carrier: a jammed peg stalls
+          lower_steps: 0
+          release_steps: 30
+          retreat_distance: 0.08               # m back along the approach axis
+          retreat_steps: 60
+          settle_steps: 120                    # 0.5 s on its own
+          perturb_speed: 0.05                  # m/s pushes in four horizontal directions
+          perturb_steps: 30
+          depth_tolerance: 0.004               # m short of the target depth still passes
+          angle_tolerance: 0.26                # rad (15 deg) between peg and hole axes after release
+          penetration_tolerance: 0.002         # m the peg may sink into the hole's walls
+          drop_tolerance: 0.01                 # m the peg may move out of the hole after release
+          coupling_force: 1000.0               # N, the finger coupling standing in for the URDF mimic
+          coupling_erp: 0.2
+          collision_margin: 0.0001             # m PyBullet keeps around each object (default ~1 mm)
+        generation:                            # aa_core/skills/pairwise/config.py
+          grasps: 12                           # best retained grasps of the peg tried per (peg, hole)
+          clearance_min: 0.0002                # m: r_act + this <= r_pas (the paper's epsilon_clear)
+          angle_max: 0.05                      # rad (the paper's epsilon_angle)
+          rolls: 4                             # turns about the axis tried for a round pair
+          pre_distance: 0.03                   # m of the tip short of the entry at the start
+          depth_fraction: 0.8                  # of min(hole depth, peg length behind the tip)
+          lower: 0.0
+          collision_checks: 6                  # poses per path checked for the hand against the hole
+        augmentation:
+          max_parents: 16
+          per_parent: 2
+          position_sigma: 0.0005               # m across the axis
+          axis_sigma: 0.02                     # rad of axis tilt
+          depth_scale: 0.7                     # depth x U[0.7, 1]
+          release_sigma: 0.0
+      hanging:                             # a held loop (mug handle, ring) onto a fixed support (aa_core/skills/hanging)
+        validation:
+          protocol: floating_gripper_hanging
+          lateral_friction: 0.8
+          time_step: 0.004166666666666667
+          finger_open: 0.04
+          close_steps: 40
+          hold_steps: 30
+          motion_steps: 240                    # in front of the tip, threading the loop onto the support
+          motion_force: 40.0
+          lower_steps: 60                      # lowering the loop onto the support
+          release_steps: 30
+          retreat_distance: 0.08
+          retreat_steps: 60
+          settle_steps: 240                    # 1 s hanging on its own
+          perturb_speed: 0.05                  # m/s pushes in four horizontal directions
+          perturb_steps: 60
+          depth_tolerance: 0.004
+          angle_tolerance: 0.6                 # rad: a hanging mug swings to its own rest
+          penetration_tolerance: 0.002
+          drop_tolerance: 0.03                 # m the object may sag between release and the end
+          coupling_force: 1000.0
+          coupling_erp: 0.2
+          collision_margin: 0.0001
+        generation:
+          grasps: 12
+          clearance_min: 0.003                 # m: r_loop >= r_support + this
+          angle_max: 0.05
+          rolls: 3                             # turns of the object about the support's axis
+          pre_distance: 0.04                   # m of the loop in front of the support's tip at the start
+          depth_fraction: 0.6                  # rest point: this of the support's free length from its root
+          lower: 0.01                          # m the loop is lowered onto the support before release
+          collision_checks: 6
+        augmentation:
+          max_parents: 16
+          per_parent: 2
+          position_sigma: 0.002
+          axis_sigma: 0.03
+          depth_scale: 0.8
+          release_sigma: 0.005                 # m of release height
     # The full arm for rollouts (aa_rollout_node): the hand's URDF, ee_link and tcp_offset,
     # fixed at arm.base_* on a table whose top is the plane z = 0.
     arm:

@@ -14,7 +14,8 @@ from aa_core.assets.loading import load_asset
 from aa_core.grounding.anchoring import as_anchor_labels
 from aa_core.schema import SKILLS
 from aa_core.skills.skill import PaperFigures, Skill
-from aa_testing import DATA, run_stages
+from aa_core.schema import STAGE_IK_FEASIBLE
+from aa_testing import DATA, retained_grasps, run_pair_stages, run_stages
 from test_bi_dex_grasp import make_box
 from test_bimanual import make_plate
 
@@ -79,6 +80,23 @@ def serving(name: str) -> str:
 HAND_ASSETS = {"dex_grasp": lambda: load_asset(str(DATA / "jenga" / "jenga.urdf")), "bi_dex_grasp": make_box}
 
 
+def _peg_and_hole(folder):
+    from aa_core.assets.pairwise_kinds import peg_hole
+
+    truth = peg_hole("round", 0.003, folder)
+    return load_asset(str(truth.peg_urdf)), load_asset(str(truth.hole_urdf))
+
+
+def _ring_and_hook(folder):
+    from aa_core.assets.pairwise_kinds import hook, ring
+
+    return load_asset(str(ring(folder).urdf)), load_asset(str(hook(folder, seed=1).urdf))
+
+
+# (active, passive) of the pairwise skills
+PAIR_ASSETS = {"insertion": _peg_and_hole, "hanging": _ring_and_hook}
+
+
 def _cabinet(folder):
     from aa_core.assets.procedural import export
 
@@ -95,6 +113,13 @@ def worked(mug, tmp_path_factory):
     out = {}
     for name, skill in skills.REGISTRY.items():
         emb = skill.configure(load_embodiment(serving(name)))
+        if skill.pairwise:
+            active, partner = PAIR_ASSETS[name](tmp_path_factory.mktemp(name))
+            generated, optimized, validated = run_pair_stages(skill, active, partner, retained_grasps(active, keep=24),
+                                                              150, 4)
+            feasible = [c for c in optimized if c.stage >= STAGE_IK_FEASIBLE][:4]
+            out[name] = (skill, emb, generated, optimized, feasible, validated)
+            continue
         if name in HAND_ASSETS:
             asset = HAND_ASSETS[name]()
         elif name == "articulation":

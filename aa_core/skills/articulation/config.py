@@ -12,8 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from aa_core.embodiment import (PARALLEL_JAW, Embodiment, EmbodimentFile, GraspGeneration, Gripper, build_block,
-                                check_bounds)
+from aa_core.embodiment import (Embodiment, EmbodimentFile, GraspGeneration, Gripper, build_block, check_bounds,
+                                parallel_jaw_block)
 from aa_core.errors import ConfigError
 from aa_core.physics.articulation_protocol import ArticulationProtocol
 
@@ -122,16 +122,7 @@ def articulation_view(emb: EmbodimentFile, skill: str) -> ArticulationView:
     ConfigError
         The effector is not a parallel-jaw gripper, or the block is missing, unknown or out of range.
     """
-    ee_name, ee = emb.end_effector(skill)
-    where = f"{emb.source}: end_effectors.{ee_name}"
-    if ee.get("kind") != PARALLEL_JAW:
-        raise ConfigError(f"{where}: skill {skill!r} needs a {PARALLEL_JAW} end effector, got kind {ee.get('kind')!r}")
-    gripper = build_block(Gripper, {"name": ee_name, **ee}, where, ignore=("kind", "skills"))
-    block = emb.skill_blocks[skill]
-    here = f"{emb.source}: skills.{skill}"
-    if not isinstance(block, dict) or sorted(block) != sorted(BLOCKS):
-        raise ConfigError(f"{here}: expected the blocks {list(BLOCKS)}, got "
-                          f"{sorted(block) if isinstance(block, dict) else block!r}")
+    gripper, block, here = parallel_jaw_block(emb, skill, BLOCKS)
     trial = build_block(ArticulationProtocol, block["validation"], f"{here}.validation")
     if not 0 < 2 * trial.finger_open <= gripper.max_width + 1e-9:
         raise ConfigError(f"{here}.validation.finger_open must be in (0, max_width / 2]")

@@ -1,0 +1,1 @@
+"""The pairwise skills, insertion and hanging: an active object carried to a passive one."""

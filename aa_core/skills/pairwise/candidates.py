@@ -1,0 +1,162 @@
+"""The candidate format of the pairwise skills, and the holding grasps they start from.
+
+A pairwise candidate moves the active object, held by one of its retained
+grasps, along a path of object poses in the passive object's frame:
+
+- ``anchor_id``: ``"<active anchor>><passive anchor>"`` (:func:`pair_anchor`);
+- ``target``: ``kind`` the skill, ``points`` = (passive point, active point in
+  the active asset's frame), ``normals`` = (passive axis, active axis, same
+  frames), ``frame`` = the object's pose at the path's end;
+- ``params.ee_poses[0]``: the hand's ee_link pose at the path's end, so the
+  grasp is ``frame⁻¹ · ee_pose``; ``params.widths[0]`` the grasp's width;
+  ``params.values``: the skill's numbers (depth, pre_distance, clearance, ...)
+  and ``steps_<k>`` the trial steps of path segment k;
+- ``diversity.contact_mode``: ``"grasp:<candidate id>"`` of the holding grasp.
+
+The trajectory holds the hand's poses: the start, each path pose, the
+release (fingers open) and the retreat.
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from aa_core.schema import Candidate, Pose, Waypoint
+from aa_core.se3 import matrix_to_quat, pose_matrix, rotation_about
+
+GRASP_PREFIX = "grasp:"
+
+
+def pair_anchor(active: str, passive: str) -> str:
+    return f"{active}>{passive}"
+
+
+def value(c: Candidate, name: str, default: float = 0.0) -> float:
+    return float(dict(c.params.values).get(name, default))
+
+
+def pose_of(t: np.ndarray) -> Pose:
+    return Pose(position=tuple(float(x) for x in t[:3, 3]),
+                quat=tuple(float(x) for x in matrix_to_quat(t[:3, :3])))
+
+
+def matrix_of(pose: Pose) -> np.ndarray:
+    return pose_matrix(pose.position, pose.quat)
+
+
+def final_pose(c: Candidate) -> np.ndarray:
+    """(4, 4) the active object's pose at the path's end, passive frame."""
+    return matrix_of(c.target.frame)
+
+
+def grasp_in_object(c: Candidate) -> np.ndarray:
+    """(4, 4) the hand's ee_link pose in the active asset's frame."""
+    return np.linalg.inv(final_pose(c)) @ matrix_of(c.params.ee_poses[0])
+
+
+def grasp_id(c: Candidate) -> str:
+    mode = c.diversity.contact_mode
+    return mode[len(GRASP_PREFIX):] if mode.startswith(GRASP_PREFIX) else ""
+
+
+def grasp_centre(g: Candidate, tcp_offset) -> np.ndarray:
+    """(3,) the grasp centre (the hand's tool-centre point) of grasp ``g``, in its asset's frame."""
+    t = matrix_of(g.params.ee_poses[0])
+    return t[:3, :3] @ np.asarray(tcp_offset, float) + t[:3, 3]
+
+
+def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None) -> List[Candidate]:
+    """The ``count`` best of the active object's retained grasps, spread over its approach directions.
+
+    Grasps come best first. ``clear`` (a predicate) marks the grasps whose hand
+    keeps out of the passive object's way (the fingers above the part that goes
+    in); those come before the others. Taking them in turn from each approach
+    direction keeps a pair's candidates from all holding the object the same way.
+    """
+    ordered = sorted(grasps, key=lambda g: not clear(g)) if clear is not None else list(grasps)
+    by_direction: Dict[Tuple, List[Candidate]] = {}
+    for g in ordered:
+        key = tuple(np.round(np.asarray(g.diversity.approach_direction, float), 1))
+        by_direction.setdefault(key, []).append(g)
+    out: List[Candidate] = []
+    queues = list(by_direction.values())
+    while len(out) < count and any(queues):
+        for q in queues:
+            if q and len(out) < count:
+                out.append(q.pop(0))
+    if clear is not None:  # the clear ones first, whichever direction they come from
+        out.sort(key=lambda g: not clear(g))
+    return out
+
+
+def interleaved(options: Sequence[Sequence], budget: int, seed: int) -> List:
+    """At most ``budget`` of the options, the first of every list before any second one, lists in a seeded order.
+
+    Each list holds one pose's candidates (one per holding grasp, best first), so
+    a small budget still covers every pose and pair.
+    """
+    rng = np.random.default_rng(seed)
+    width = max((len(o) for o in options), default=0)
+    picks = [(i, g) for g in range(width) for i in rng.permutation(len(options)) if g < len(options[i])]
+    return [options[i][g] for i, g in picks[:budget]]
+
+
+def reversed_roles(skill: str, asset, partner, has_passive: bool, has_active: bool, passive_what: str) -> str:
+    """The message for a partner without the passive part: naming reversed roles when that is what they look like."""
+    return (f"{skill}: the partner {partner.name} has no {passive_what}"
+            + (f"; {asset.name} has one and {partner.name} the active part: the roles look reversed (the requested "
+               "asset is the active object, the partner the passive one)" if has_passive and has_active else ""))
+
+
+def aligned_rotation(u_act, roll_act, u_pas, roll_pas, turn: float) -> np.ndarray:
+    """(3, 3) R with ``R u_act = u_pas`` and ``R roll_act`` = ``roll_pas`` turned by ``turn`` (rad) about ``u_pas``."""
+    def frame(u, r):
+        u = np.asarray(u, float) / np.linalg.norm(u)
+        r = np.asarray(r, float) - np.dot(r, u) * u
+        n = np.linalg.norm(r)
+        if n < 1e-9:  # any vector across the axis
+            r = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+            n = np.linalg.norm(r)
+        r = r / n
+        return np.column_stack([r, np.cross(u, r), u])
+
+    u_pas = np.asarray(u_pas, float) / np.linalg.norm(u_pas)
+    target = frame(u_pas, rotation_about(u_pas, turn) @ np.asarray(roll_pas, float))
+    return target @ frame(u_act, roll_act).T
+
+
+def path_trajectory(path: Sequence[np.ndarray], steps: Sequence[int], grasp: np.ndarray, width: float,
+                    open_width: float, retreat: float, approach_axis, time_step: float,
+                    ee_link: str) -> Tuple[Waypoint, ...]:
+    """Waypoints of the hand: start, each path pose (closed at ``width``), release (open), retreat.
+
+    ``path[0]`` is the start; ``steps[k]`` the trial steps to ``path[k + 1]``.
+    """
+    hand = [t @ grasp for t in path]
+    t, out = 0.0, [Waypoint(label="start", time_from_start=0.0, ee_poses=(pose_of(hand[0]),),
+                            gripper_commands=(float(width),))]
+    for k, (pose, n) in enumerate(zip(hand[1:], steps)):
+        t += n * time_step
+        out.append(Waypoint(label=f"path_{k + 1}", time_from_start=t, ee_poses=(pose_of(pose),),
+                            gripper_commands=(float(width),)))
+    release = hand[-1]
+    out.append(Waypoint(label="release", time_from_start=t + 0.125, ee_poses=(pose_of(release),),
+                        gripper_commands=(float(open_width),)))
+    back = release.copy()
+    back[:3, 3] -= retreat * (release[:3, :3] @ np.asarray(approach_axis, float))
+    out.append(Waypoint(label="retreat", time_from_start=t + 0.375, ee_poses=(pose_of(back),),
+                        gripper_commands=(float(open_width),)))
+    return tuple(out)
+
+
+def object_path(c: Candidate) -> List[np.ndarray]:
+    """(4, 4) object poses of the path (start first), from the trajectory's hand poses and the grasp."""
+    inv = np.linalg.inv(grasp_in_object(c))
+    return [matrix_of(w.ee_poses[0]) @ inv for w in c.trajectory if w.label == "start" or
+            w.label.startswith("path_")]
+
+
+def segment_steps(c: Candidate) -> List[int]:
+    values = dict(c.params.values)
+    return [int(values[f"steps_{k}"]) for k in range(len([k for k in values if k.startswith("steps_")]))]
