@@ -2,16 +2,17 @@
 the CLI do with ``partner_uri``.
 
 The pure pieces (request checks, run order, the partner's place in banks, markers, worker requests and the
-CLI's batch items) run without a graph against stand-in skills; the refusals and an old-style request run
-against the module's shared graph (``ros``). Until the pairwise skills are registered, requests naming
-them are refused as not implemented yet, and the tests check that refusal instead.
+CLI's batch items) run without a graph against stand-in skills; the refusals, an old-style request and a
+whole peg-and-hole annotation run against the module's shared graph (``ros``).
 """
 import copy
 import logging
 import pathlib
+import random
 import threading
 import types
 
+import numpy as np
 import pytest
 
 from aa_core.skills.grasp.skill import Grasp
@@ -488,31 +489,21 @@ def test_a_partner_without_a_pairwise_skill_is_refused(graph, ros):
 
 
 def test_a_pairwise_skill_without_a_partner_is_refused(graph, ros):
-    from aa_core import skills
-
     before = _bags(graph)
     r = _call(ros, MUG_URDF, skills=("insertion",))
     assert not r.success and not r.banks and not r.bag_path and _bags(graph) == before
-    if "insertion" in skills.REGISTRY:
-        assert r.message.startswith("skill insertion is pairwise: name the passive object it acts on "
-                                    "(partner_uri; aa annotate ACTIVE --partner PASSIVE --skills insertion)"), r.message
-    else:
-        assert r.message == f"skill 'insertion' is not implemented yet; available: {', '.join(skills.REGISTRY)}"
+    assert r.message.startswith("skill insertion is pairwise: name the passive object it acts on "
+                                "(partner_uri; aa annotate ACTIVE --partner PASSIVE --skills insertion)"), r.message
 
 
 def test_an_unloadable_partner_answers_an_error_naming_it(graph, ros, tmp_path):
-    from aa_core import skills
-
     missing = tmp_path / "no_such_hole.urdf"
     before = _bags(graph)
     r = _call(ros, MUG_URDF, skills=("insertion",), partner=missing)
     assert not r.success and not r.banks and not r.bag_path and _bags(graph) == before
-    if "insertion" in skills.REGISTRY:
-        # grounded after the asset, through the same service: its error names the partner
-        assert r.message.startswith(f"partner {missing}: "), r.message
-        assert "not found" in r.message, r.message
-    else:
-        assert "'insertion' is not implemented yet" in r.message, r.message
+    # grounded after the asset, through the same service: its error names the partner
+    assert r.message.startswith(f"partner {missing}: "), r.message
+    assert "not found" in r.message, r.message
 
 
 def test_an_old_style_request_still_annotates_without_a_partner(graph, ros):
@@ -535,3 +526,47 @@ def test_an_old_style_request_still_annotates_without_a_partner(graph, ros):
     bag = pathlib.Path(r.bag_path)
     previews = bag.with_name(bag.name + "-previews")
     assert (previews / "candidates.png").is_file() and not (previews / "partner").exists()
+
+
+def test_a_peg_and_its_hole_annotate_over_dds_and_the_bag_resimulates(graph, ros):
+    """The whole pairwise path: the peg's grasp bank first, then insertion banks per (peg, hole) frame pair
+    in the hole's frame, both annotations in the bag, and the retained insertions pass again when the bag's
+    candidates are simulated in a fresh world."""
+    from aa_core.assets.loading import load_asset
+    from aa_core.assets.pairwise_kinds import peg_hole
+    from aa_core.skills import REGISTRY
+    from aa_ros import qos
+    from aa_ros.bag import read_messages, topic_name
+    from aa_ros.conversions import candidates_from_msg
+
+    truth = peg_hole("round", 0.003, graph["furniture"], seed=1)
+    r = _call(ros, truth.peg_urdf, skills=("insertion",), partner=truth.hole_urdf, budget=200)
+    assert r.success, r.message
+    by_skill = {}
+    for b in r.banks:
+        by_skill.setdefault(b.skill, []).append(b)
+    assert set(by_skill) == {"grasp", "insertion"}
+    hole_frame = by_skill["insertion"][0].header.frame_id
+    assert hole_frame != by_skill["grasp"][0].header.frame_id
+    assert all(b.header.frame_id == hole_frame and ">" in b.anchor_id for b in by_skill["insertion"])
+    grasp_ids = {c.candidate_id for b in by_skill["grasp"] for c in b.candidates}
+    retained = [c for b in by_skill["insertion"] for c in candidates_from_msg(b.candidates)]
+    assert retained and all(c.validation.passed for c in retained)
+    assert all(c.diversity.contact_mode[len("grasp:"):] in grasp_ids for c in retained)
+    got = {}
+    for topic, _, _, msg in read_messages(pathlib.Path(r.bag_path)):
+        got.setdefault(topic, []).append(msg)
+    assert [a.asset_uri for a in got[topic_name(qos.ANNOTATION_TOPIC)]] == [str(truth.peg_urdf),
+                                                                            str(truth.hole_urdf)]
+    from_bag = [c for m in got[topic_name(qos.BANK_TOPIC)] if m.skill == "insertion"
+                for c in candidates_from_msg(m.candidates)]
+    assert sorted(c.candidate_id for c in from_bag) == sorted(c.candidate_id for c in retained)
+    skill, view = REGISTRY["insertion"], skill_view("insertion")
+    world = skill.world(view, logging.getLogger("resimulate"))
+    try:
+        world.set_object(load_asset(str(truth.peg_urdf)))
+        world.set_partner(load_asset(str(truth.hole_urdf)))
+        again = skill.validate(world, random.Random(0).sample(from_bag, min(20, len(from_bag))), "resim", view)
+    finally:
+        world.close()
+    assert np.mean([c.validation.passed for c in again]) >= 0.95, [c.validation.failure_reason for c in again]
