@@ -11,6 +11,7 @@ wall clock (grounding, generation, collision checks and recording included).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import pathlib
 import sys
@@ -96,6 +97,20 @@ def articulated_suite(seeds: int, folder: pathlib.Path) -> list:
 
     with stdout_to_stderr():   # scene-synthesizer prints while it builds
         return [str(export(kind, seed, folder).resolve()) for seed in range(seeds) for kind in KINDS]
+
+
+def pair_suite(skill: str, seeds: int, folder: pathlib.Path) -> list:
+    """(active, passive) URDF pairs of a pairwise skill's suite at seeds 0..seeds-1, written under ``folder``."""
+    from aa_core.assets import pairwise_kinds
+    from aa_core.assets.prismatic import shape_sorter
+
+    if skill == "insertion":
+        sorter = shape_sorter(folder / "shape_sorter")
+        return ([(str(peg), str(hole)) for peg, hole, _ in pairwise_kinds.insertion_suite(range(seeds), folder)]
+                + [(str(sorter.parent / f"{peg}.urdf"), str(sorter)) for peg in ("cube", "prism", "cylinder")])
+    if skill == "hanging":
+        return [(str(loop), str(support)) for loop, support, _ in pairwise_kinds.hanging_suite(range(seeds), folder)]
+    return []
 
 
 def part_ready(reports, skill_names) -> tuple:
@@ -187,16 +202,34 @@ def cmd_bench(args) -> int:
         assets += articulated_suite(args.articulated, pathlib.Path(args.out) / "articulated")
     if not args.skills:
         args.skills = served_skills(args.embodiment or "franka_panda")
+    single = [s for s in args.skills if not skills.get(s).pairwise]
+    # each pairwise skill runs its own suite as a batch of its own, so its Ann./min counts its own wall
+    # clock (with the holding skill's grasps it needs) and none of another skill's
+    batches = [(single, assets)] if single and assets else []
+    for name in [s for s in args.skills if skills.get(s).pairwise]:
+        if not args.pairs:
+            sys.stderr.write(f"bench: {name} is pairwise: give --pairs SEEDS for its suite\n")
+            return 2
+        batches.append(([name], pair_suite(name, args.pairs, pathlib.Path(args.out).resolve() / "pairs")))
+    inputs = [item for _, items in batches for item in items]
     bound = measure_bound(args.embodiment or "franka_panda", args.skills)
-    sys.stderr.write(f"bench: {len(assets)} assets, skills {' '.join(args.skills)}, "
+    sys.stderr.write(f"bench: {len(inputs)} assets and pairs, skills {' '.join(args.skills)}, "
                      f"{args.validators} validators\n")
-    with GraphSession(args, rollouts=args.rollouts > 0, inputs=assets) as session:
-        t0 = time.monotonic()
-        reports = BatchRunner(session, args, assets).run()
-        wall = time.monotonic() - t0
+    reports, pairs, rows, wall = [], [], {}, 0.0
+    with GraphSession(args, rollouts=args.rollouts > 0, inputs=inputs) as session:
+        for names, items in batches:
+            batch_args = argparse.Namespace(**{**vars(args), "skills": names})
+            t0 = time.monotonic()
+            batch_reports = BatchRunner(session, batch_args, items).run()
+            batch_wall = time.monotonic() - t0
+            wall += batch_wall
+            batch_pairs = [p for r in batch_reports for p in r.pop("_pairs")]
+            for name, row in skill_rows(batch_pairs, wall_seconds=batch_wall).items():
+                # a pairwise batch also runs its holding skill: its grasps are a means, reported apart
+                rows[name if name in names else f"{name} (holding, {names[0]})"] = row
+            reports += batch_reports
+            pairs += batch_pairs
         rollout_lines, rollout_json = (rollout_bench(session, args, reports) if args.rollouts > 0 else ([], {}))
-    pairs = [p for r in reports for p in r.pop("_pairs")]
-    rows = skill_rows(pairs, wall_seconds=wall)
     simulated = sum(p.ik_feasible for p in pairs)
     steps = sum(p.physics_steps for p in pairs)
     ours = simulated / wall
@@ -210,7 +243,8 @@ def cmd_bench(args) -> int:
         f"{' + everyday objects' if not args.no_everyday else ''}"
         f"{' + robosuite household meshes' if args.household else ''}"
         f"{f' + {args.large} random_urdfs large enough for two hands' if args.large else ''}"
-        f"{f' + scene-synthesizer furniture at {args.articulated} seeds' if args.articulated else ''}), "
+        f"{f' + scene-synthesizer furniture at {args.articulated} seeds' if args.articulated else ''}"
+        f"{f' + the pairwise suites at {args.pairs} seeds' if args.pairs else ''}), "
         f"wall clock {wall:.0f} s, "
         f"{args.validators} validators",
         format_rows(rows),
@@ -224,7 +258,9 @@ def cmd_bench(args) -> int:
     parts, part_lines = part_ready(reports, args.skills)
     large_lines = large_lines + part_lines
     for skill, r in rows.items():
-        pp = skills.REGISTRY[skill].paper if skill in skills.REGISTRY else None
+        if skill not in skills.REGISTRY:
+            continue   # a holding skill's row: no paper column
+        pp = skills.REGISTRY[skill].paper
         ref = (lambda x: f"({x:g})" if x is not None else "")
         clusters = f"{r.median_clusters:.0f}" if r.median_clusters is not None else "-"
         lines.append(

@@ -412,6 +412,10 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--articulated", type=int, default=0, metavar="SEEDS",
                     help="add scene-synthesizer's articulated furniture: every kind at seeds 0..SEEDS-1, "
                          "exported under OUT/articulated")
+    bn.add_argument("--pairs", type=int, default=0, metavar="SEEDS",
+                    help="the pairwise skills' suites: generated pegs and holes (round, square, triangle at 1, 2 "
+                         "and 4 mm) and the shape sorter for insertion, the ring and the mug on hooks, mug trees "
+                         "and wall pegs for hanging, at seeds 0..SEEDS-1, written under OUT/pairs")
     bn.add_argument("--skills", nargs="+", default=None, metavar="SKILL",
                     help="skill families (default: every implemented one the embodiment serves)")
     bn.add_argument("--embodiment", default="")

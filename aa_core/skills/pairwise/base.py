@@ -100,7 +100,10 @@ class PairwiseSkill(Skill):
         return lines
 
     def step_rate(self, emb: PairView, seconds: float) -> Optional[float]:
-        return None
+        """The world holding the skill's reference pair (a peg in its hole, a ring on a hook), not the mug."""
+        from aa_core.skills.pairwise.validation import held_step_rate
+
+        return held_step_rate(self, emb, seconds)
 
     def augment(self, asset: Asset, validated: Sequence[Candidate], emb: PairView, seed: int,
                 symmetry: Optional[SymmetryAxis], partner: Optional[Asset] = None) -> List[Candidate]:

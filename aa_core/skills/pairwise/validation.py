@@ -61,3 +61,41 @@ def axis_angle(rot: np.ndarray, u_act, u_pas) -> float:
     a = rot @ np.asarray(u_act, float)
     b = np.asarray(u_pas, float)
     return float(np.arccos(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0)))
+
+
+def held_step_rate(skill, view: PairView, seconds: float) -> float:
+    """Median raw steps/s of the world holding the skill's reference pair as a passing candidate leaves it:
+    a round peg in its 3 mm clearance hole (insertion), a ring on a hook (hanging), held by a grasp of its
+    bank at the path's end."""
+    import statistics
+    import tempfile
+
+    from aa_core.assets.loading import load_asset
+    from aa_core.assets.pairwise_kinds import hook, peg_hole, ring
+    from aa_core.embodiment import CONFIG_DIR, load_embodiment
+    from aa_core.skills import REGISTRY
+    from aa_core.skills.pairwise.candidates import final_pose
+    from aa_core.skills.pairwise.inprocess import retained_grasps, run_pair_stages
+
+    log = logging.getLogger(__name__)
+    with tempfile.TemporaryDirectory(prefix="aa-rate-") as tmp:
+        if skill.name == "insertion":
+            truth = peg_hole("round", 0.003, tmp)
+            active, passive = load_asset(str(truth.peg_urdf)), load_asset(str(truth.hole_urdf))
+        else:
+            active, passive = load_asset(str(ring(tmp).urdf)), load_asset(str(hook(tmp, seed=1).urdf))
+    grasps = retained_grasps(active, REGISTRY["grasp"].configure(load_embodiment(view.name, CONFIG_DIR)), 200, 40,
+                             log)
+    _, _, validated = run_pair_stages(skill, view, active, passive, grasps, 24, 24, 0, log)
+    passed = [c for c in validated if c.validation.passed]
+    if not passed:
+        raise RuntimeError(f"no {skill.name} candidate passed on the reference pair: cannot measure the held scene")
+    world = PairSkillWorld(view, log)
+    try:
+        world.set_object(active)
+        world.set_partner(passive)
+        c = passed[0]
+        return statistics.median(world.world.held_step_rate(final_pose(c), grasp_in_object(c), seconds / 3)
+                                 for _ in range(3))
+    finally:
+        world.close()
