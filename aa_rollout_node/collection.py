@@ -40,6 +40,58 @@ def banks_for(banks: Iterable, skill: str, embodiment: str) -> list:
     return [b for b in banks if b.skill == skill and b.embodiment == embodiment]
 
 
+# the note a pairwise bank names its partner by (aa_candidate_node.node.partner_note)
+_PARTNER_NOTE = re.compile(r"^partner \(passive object\): (?P<rest>.*), asset_id (?P<asset_id>[^;]*); "
+                           r"poses are in its frame (?P<frame>.*)$")
+# in the note's "<name>, <uri>": a URI starts with a scheme or is an absolute path
+_NAME_URI = re.compile(r"^(?P<name>.*?), (?P<uri>(?:/|[A-Za-z][A-Za-z0-9+.-]*://).*)$")
+
+
+@dataclasses.dataclass(frozen=True)
+class PartnerRef:
+    """The passive object a pairwise bank's poses are in, as its note names it."""
+
+    asset_id: str
+    uri: str          # "" when the note's URI could not be told from the name
+    frame_id: str
+
+
+def partner_of(banks: Sequence, annotations: Sequence = ()) -> Optional[PartnerRef]:
+    """The partner the pairwise ``banks`` name in their notes, or None when none does.
+
+    The URI comes from the annotation of that asset_id among ``annotations``
+    (``AssetAnnotation`` messages or anything with ``asset_id`` and
+    ``asset_uri``) when there is one, else from the note itself.
+
+    Raises
+    ------
+    ConfigError
+        The banks name different partners.
+    """
+    found = {}
+    for b in banks:
+        for note in b.notes:
+            m = _PARTNER_NOTE.match(note)
+            if m:
+                found[m["asset_id"]] = (m["rest"], m["frame"])
+    if not found:
+        return None
+    if len(found) > 1:
+        raise ConfigError(f"the banks name {len(found)} different partners ({', '.join(sorted(found))}); give one")
+    asset_id, (rest, frame) = next(iter(found.items()))
+    uri = next((a.asset_uri for a in annotations if a.asset_id == asset_id), "")
+    if not uri:
+        m = _NAME_URI.match(rest)
+        uri = m["uri"] if m else ""
+    return PartnerRef(asset_id=asset_id, uri=uri, frame_id=frame)
+
+
+def annotation_of(annotations: Sequence, asset_id: str):
+    """The annotation of ``asset_id`` among ``annotations`` (a pairwise bag holds the active's and the
+    partner's), the last one of it; None when none is of it."""
+    return next((a for a in reversed(list(annotations)) if a.asset_id == asset_id), None)
+
+
 def part_names(anchors: Sequence[Anchor], parts: Sequence[Part], regions: Sequence[AffordanceRegion],
                keypoints: Sequence[Keypoint]) -> Dict[str, str]:
     """anchor_id -> name of the part it lies on, for VQA questions.

@@ -69,8 +69,8 @@ from aa_ros.conversions import (anchor_from_msg, bank_from_msg, bank_msg, keypoi
 from aa_ros.spin import Work, finish_goal, run_node
 from aa_ros.tf import WORLD_FRAME, StaticFrames, joint_states, rollout_object_frames, time_msg, transform
 
-from .collection import (PlaybackClock, bank_key, banks_for, complete_part_names, latest_banks, new_bag_dir,
-                         part_names, prune_bank, vqa_lines)
+from .collection import (PlaybackClock, annotation_of, bank_key, banks_for, complete_part_names, latest_banks,
+                         new_bag_dir, part_names, partner_of, prune_bank, vqa_lines)
 from .workers import EPISODE_ATTEMPTS, RolloutPool, episode_jobs
 
 SHUTTING_DOWN = "the rollout node is shutting down"
@@ -126,6 +126,8 @@ class _Plan:
     episodes: int
     seed: int
     baseline: bool
+    partner: object = None    # a pairwise skill's passive object (aa_core Asset), the banks' frame
+    note: str = ""            # said in the result's message (a policy asked for that cannot run)
 
 
 def _uri_key(uri: str) -> str:
@@ -310,10 +312,11 @@ class RolloutNode(AANode):
             raise ConfigError(f"embodiment {emb.name!r} has no arm: block ({emb.source}); "
                               "it cannot run rollouts")
         if goal.bag_path:
-            source, bank_msgs, annotation = self._banks_from_bag(goal.bag_path)
+            source, bank_msgs, annotation, others = self._banks_from_bag(goal.bag_path)
         else:
             source = goal.asset_uri
             bank_msgs, annotation = self._banks_from_topic(goal.asset_uri, cancelled)
+            others = []
         uris = sorted({m.asset_uri for m in bank_msgs})
         if len(uris) > 1:
             raise ConfigError(f"{source} holds banks of several assets ({', '.join(uris)}); give one")
@@ -328,6 +331,12 @@ class RolloutNode(AANode):
             raise ConfigError(f"{source}: the {skill} banks hold no candidates")
         # the banks' URI, not the goal's: that is the file the episodes load
         asset = load_untrusted(uris[0], self._asset_roots, self.cfg.load_limits, logger=self._core_log)
+        partner, baseline, note = None, bool(goal.baseline), ""
+        if skills.get(skill).pairwise:
+            partner = self._partner(source, chosen, others)
+            if baseline:
+                # its verdict needs a bank candidate's target (aa_core.skills.pairwise.executor)
+                baseline, note = False, f"no baseline: the {skill} executor has no no-annotation baseline"
         names = {}
         if annotation is not None:
             names = part_names([anchor_from_msg(a) for a in annotation.anchors],
@@ -337,7 +346,24 @@ class RolloutNode(AANode):
         names = complete_part_names(names, (c.anchor_id for c in candidates))
         return _Plan(asset=asset, skill=skill, emb=emb, bank_msgs=tuple(chosen), banks=banks,
                      candidates=candidates, names=names, episodes=int(goal.episodes), seed=int(goal.seed),
-                     baseline=bool(goal.baseline))
+                     baseline=baseline, partner=partner, note=note)
+
+    def _partner(self, source: str, bank_msgs, annotations):
+        """The passive object pairwise banks are in (their note names it), loaded like the asset.
+
+        Its URI comes from its annotation in the bag or on the annotation topic, else from the note.
+        """
+        with self._lock:
+            cached = list(self._annotations.values())
+        ref = partner_of(bank_msgs, list(annotations) + cached)
+        if ref is None or not ref.uri:
+            raise ConfigError(f"{source}: the {bank_msgs[0].skill} banks do not name their partner (the passive "
+                              "object their poses are in); annotate the pair again")
+        partner = load_untrusted(ref.uri, self._asset_roots, self.cfg.load_limits, logger=self._core_log)
+        if partner.asset_id != ref.asset_id:
+            raise ConfigError(f"{source}: the partner {ref.uri} has changed since its banks were made (asset_id "
+                              f"{partner.asset_id}, the banks name {ref.asset_id})")
+        return partner
 
     def _banks_from_bag(self, bag_path: str):
         # a bag that does not exist is reported as such, wherever it was looked for
@@ -357,11 +383,12 @@ class RolloutNode(AANode):
             raise ConfigError(f"bag {bag_path} holds no banks on {qos.BANK_TOPIC}")
         # later banks (e.g. pruned by an earlier collection) replace the ones they came from
         banks = latest_banks(banks)
-        annotation = annotations[-1] if annotations else None
+        # a pairwise bag holds the active asset's annotation and its partner's: the banks' asset's is the one
+        annotation = annotation_of(annotations, banks[0].asset_id)
         if annotation is None:
             with self._lock:
                 annotation = self._annotations.get(_uri_key(banks[0].asset_uri))
-        return bag_path, banks, annotation
+        return bag_path, banks, annotation, annotations
 
     def _banks_from_topic(self, asset_uri: str, cancelled):
         key = _uri_key(asset_uri)
@@ -440,7 +467,7 @@ class RolloutNode(AANode):
                 candidates = plan.candidates if policy == "bank" else ()
                 jobs = episode_jobs(policy, plan.episodes, plan.seed)
                 for res in pool.run(plan.asset, candidates, jobs, dropped=lambda: tracker.dropped,
-                                    cancelled=cancelled):
+                                    cancelled=cancelled, partner=plan.partner):
                     done += 1
                     if res.attempts > 1:
                         self.get_logger().warning(f"{policy} episode {res.job.episode} took {res.attempts} "
@@ -476,7 +503,7 @@ class RolloutNode(AANode):
                             for policy, (rs, _) in per_policy.items())
         result.success = not errors
         result.message = (f"{plan.asset.name}: {summary}; {len(tracker.dropped)} candidates dropped "
-                          f"({time.monotonic() - t_start:.1f} s)")
+                          f"({time.monotonic() - t_start:.1f} s)" + (f"; {plan.note}" if plan.note else ""))
         if errors:
             result.message += f"; {len(errors)} episode(s) failed: " + "; ".join(errors[:5])
         self.get_logger().info(result.message)

@@ -34,7 +34,7 @@ of a cancelled run that arrives during a later one is discarded.
 
 Wire protocol, over one duplex pipe per worker::
 
-    parent -> worker   ("setup", key, asset, candidates)
+    parent -> worker   ("setup", key, asset, candidates, partner)   (partner: None but for pairwise skills)
                        ("episode", key, ticket, job, dropped)
                        None                                 (exit)
     worker -> parent   ("ready", pid) | ("failed", message)    once, at start
@@ -156,15 +156,17 @@ def _worker_main(index: int, embodiment: str, skill: str, config_dir: str, overr
             if msg is None:
                 break
             if msg[0] == "setup":
-                _, key, asset, candidates = msg
-                collections = {key: (asset, candidates)}  # only the current collection is kept
+                _, key, asset, candidates, partner = msg
+                collections = {key: (asset, candidates, partner)}  # only the current collection is kept
                 continue
             _, key, ticket, job, dropped = msg
             rollout, error, broken = None, "", False
             try:
-                asset, candidates = collections[key]
+                asset, candidates, partner = collections[key]
+                # a pairwise skill's runner also gets the passive object its candidates' poses are in
+                extra = {} if partner is None else {"partner": partner}
                 rollout = runner.run(asset, candidates if job.policy == "bank" else [], job.policy,
-                                     job.episode, job.seed, dropped=frozenset(dropped))
+                                     job.episode, job.seed, dropped=frozenset(dropped), **extra)
             except AnnotateError as exc:
                 error = str(exc)
             except Exception as exc:  # a bug in the episode
@@ -395,7 +397,7 @@ class RolloutPool:
 
     def run(self, asset, candidates: Sequence, jobs: Sequence[EpisodeJob],
             dropped: Callable[[], Collection[str]] = frozenset,
-            cancelled: Callable[[], bool] = lambda: False) -> Iterator[EpisodeResult]:
+            cancelled: Callable[[], bool] = lambda: False, partner=None) -> Iterator[EpisodeResult]:
         """Run ``jobs`` on the workers; yield one result per job, in completion order.
 
         Parameters
@@ -411,6 +413,9 @@ class RolloutPool:
             Polled between events; once true, nothing more is dispatched and
             the iterator ends without waiting for episodes in flight (their
             results are discarded when they arrive).
+        partner : aa_core.schema.Asset, optional
+            A pairwise skill's passive object, the frame of its candidates'
+            poses; each runner gets it as ``run(..., partner=partner)``.
 
         Yields
         ------
@@ -442,7 +447,7 @@ class RolloutPool:
                     self._workers[w.index] = None
                     continue
                 job, attempt = queue.popleft()
-                failure = self._dispatch(w, key, asset, candidates, job, attempt, dropped)
+                failure = self._dispatch(w, key, asset, candidates, job, attempt, dropped, partner)
                 if failure:
                     lost = self._lose(w, key, job, attempt, failure, queue)
                     if lost is not None:
@@ -497,12 +502,12 @@ class RolloutPool:
             self._workers[w.index] = None
 
     def _dispatch(self, w: _Worker, key: int, asset, candidates, job: EpisodeJob, attempt: int,
-                  dropped: Callable[[], Collection[str]]) -> str:
+                  dropped: Callable[[], Collection[str]], partner=None) -> str:
         """Send ``job`` to idle worker ``w``; an error message if the pipe is broken, else ""."""
         self._tickets += 1
         try:
             if w.key != key:
-                w.conn.send(("setup", key, asset, list(candidates)))
+                w.conn.send(("setup", key, asset, list(candidates), partner))
                 w.key = key
             w.conn.send(("episode", key, self._tickets, job, tuple(sorted(dropped()))))
         except (OSError, ValueError) as exc:

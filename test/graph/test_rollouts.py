@@ -344,3 +344,45 @@ def test_the_panda_opens_a_cabinets_parts_along_its_articulation_bank(ros, graph
         if m.success:
             q = {x.name: x.value for x in m.randomization}
             assert (m.part_positions[-1] - q["q_start"]) / (q["q_goal"] - q["q_start"]) >= 0.95
+
+
+def test_aa_rollout_inserts_a_peg_from_a_pairwise_bag(ros, graph):
+    """Annotate a generated peg with its hole as the partner, then `aa rollout` the bag: the rollout node finds
+    the peg's annotation among the bag's two, loads the hole its banks name, and the arm inserts the peg."""
+    from aa_core.assets import pairwise_kinds as pk
+    from aa_interfaces.srv import AnnotateAsset
+    from aa_ros import qos
+    from aa_ros.bag import read_messages, topic_name
+
+    truth = pk.peg_hole("round", 0.003, graph["furniture"], seed=0)
+    client = ros.create_client(AnnotateAsset, "/aa/annotate_asset")
+    try:
+        assert client.wait_for_service(timeout_sec=60)
+        annotated = wait_future(client.call_async(AnnotateAsset.Request(
+            asset_uri=str(truth.peg_urdf), partner_uri=str(truth.hole_urdf), skills=["insertion"], seed=0,
+            candidate_budget=150)), timeout=600)
+    finally:
+        ros.destroy_client(client)
+    assert annotated.success, annotated.message
+    assert any(b.skill == "insertion" and b.candidates for b in annotated.banks)
+    proc = subprocess.run([str(AA), "rollout", annotated.bag_path, "--domain", str(graph["domain"]), "--skill",
+                           "insertion", "--episodes", "2", "--seed", "0", "--json"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:] + proc.stdout[-3000:]
+    report = json.loads(proc.stdout)
+    assert report["success"], report["message"]
+    assert report["episodes"] == 2 and report["metrics"]["successes"] >= 1
+    rollouts = [m for topic, _, _, m in read_messages(pathlib.Path(report["bag_path"]))
+                if topic == topic_name(qos.ROLLOUT_TOPIC)]
+    assert len(rollouts) == 2
+    for m in rollouts:
+        assert m.skill == "insertion" and m.asset_name == "peg_round_s0"
+        names = {x.name for x in m.randomization}
+        assert {"passive_x", "passive_y", "passive_yaw", "object_x", "object_y"} <= names
+    # the pairwise executor has no baseline: asked for one, the collection runs the bank and says so
+    proc = subprocess.run([str(AA), "rollout", annotated.bag_path, "--domain", str(graph["domain"]), "--skill",
+                           "insertion", "--episodes", "1", "--seed", "7", "--baseline", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    report = json.loads(proc.stdout)
+    assert report["episodes"] == 1 and "no baseline" in report["message"], report["message"]
+    assert not report["baseline_metrics"] or not report["baseline_metrics"].get("episodes")

@@ -19,6 +19,7 @@ class Hanging(PairwiseSkill):
     name = "hanging"
     affordances = (AFFORDANCE,)
     paper = PaperFigures(pass_rate=31.5, ready_rate=81.7, ann_per_min=60, accept_per_ready=230, exec_rate=88.7)
+    executor = "aa_core.skills.pairwise.executor:EpisodeRunner"
     depth_key = "rest"
 
     generator = staticmethod(generate_hanging)

@@ -21,6 +21,7 @@ class Insertion(PairwiseSkill):
     affordances = (AFFORDANCE,)
     # the paper's audited-suite row; it gives no cluster count
     paper = PaperFigures(pass_rate=33.2, ready_rate=84.1, ann_per_min=70, accept_per_ready=240, exec_rate=89.3)
+    executor = "aa_core.skills.pairwise.executor:EpisodeRunner"
 
     generator = staticmethod(generate_insertion)
     judge = "aa_core.skills.insertion.validation:judge_insertion"
