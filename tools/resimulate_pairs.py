@@ -16,6 +16,7 @@ import sys
 from aa_core.assets.loading import load_asset
 from aa_core.embodiment import load_embodiment
 from aa_core.skills import REGISTRY
+from aa_core.skills.pairwise.inprocess import simulate_pairs
 from aa_ros import conversions, qos
 from aa_ros.bag import read_messages, topic_name
 
@@ -37,13 +38,7 @@ def main(folder: str, per_bag: int = 10, embodiment: str = "franka_panda") -> in
             view = skill.configure(emb)
             retained = [c for b in banks if b.skill == name for c in conversions.candidates_from_msg(b.candidates)]
             sample = random.Random(0).sample(retained, min(per_bag, len(retained)))
-            world = skill.world(view, log)
-            try:
-                world.set_object(active)
-                world.set_partner(partner)
-                again = skill.validate(world, sample, "resimulate", view)
-            finally:
-                world.close()
+            again = simulate_pairs(skill, view, active, partner, sample, "resimulate", log)
             ok = sum(c.validation.passed for c in again)
             tried, passed = tried + len(again), passed + ok
             reasons = sorted({c.validation.failure_reason for c in again if not c.validation.passed})

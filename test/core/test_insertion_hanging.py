@@ -14,6 +14,7 @@ from aa_core.se3 import rotation_about
 from aa_core.skills import REGISTRY
 from aa_core.skills.pairwise.candidates import (grasp_id, grasp_in_object, object_path, path_trajectory,
                                                  pose_of, segment_steps)
+from aa_core.skills.pairwise.inprocess import simulate_pairs
 from aa_core.skills.skill import Pair
 from aa_testing import retained_grasps, run_pair_stages, skill_view
 
@@ -44,14 +45,7 @@ def mug_hook(folder):
 
 def simulate(skill, active, partner, candidates):
     """``candidates`` through ``skill``'s trial in a fresh world, whatever the optimizer said of them."""
-    view = skill_view(skill.name)
-    world = skill.world(view, LOG)
-    try:
-        world.set_object(active)
-        world.set_partner(partner)
-        return skill.validate(world, list(candidates), "test", view)
-    finally:
-        world.close()
+    return simulate_pairs(skill, skill_view(skill.name), active, partner, candidates, "test", LOG)
 
 
 def moved(c, view, turn=np.eye(3), shift=(0.0, 0.0, 0.0)):
@@ -73,7 +67,7 @@ def moved(c, view, turn=np.eye(3), shift=(0.0, 0.0, 0.0)):
         params=Params(end_effectors=c.params.end_effectors, ee_poses=(pose_of(path[-1] @ grasp),),
                                   widths=c.params.widths, directions=c.params.directions, values=c.params.values),
         trajectory=path_trajectory(path, segment_steps(c), grasp, c.params.widths[0], 2 * tr.finger_open,
-                                   tr.retreat_distance, view.gripper.approach_axis, tr.time_step, view.gripper.ee_link))
+                                   tr.retreat_distance, view.gripper.approach_axis, tr.time_step))
 
 
 def test_a_correct_peg_in_hole_passes_and_passes_again_in_a_fresh_world(peg3):

@@ -535,6 +535,7 @@ def test_a_peg_and_its_hole_annotate_over_dds_and_the_bag_resimulates(graph, ros
     from aa_core.assets.loading import load_asset
     from aa_core.assets.pairwise_kinds import peg_hole
     from aa_core.skills import REGISTRY
+    from aa_core.skills.pairwise.inprocess import simulate_pairs
     from aa_ros import qos
     from aa_ros.bag import read_messages, topic_name
     from aa_ros.conversions import candidates_from_msg
@@ -561,12 +562,7 @@ def test_a_peg_and_its_hole_annotate_over_dds_and_the_bag_resimulates(graph, ros
     from_bag = [c for m in got[topic_name(qos.BANK_TOPIC)] if m.skill == "insertion"
                 for c in candidates_from_msg(m.candidates)]
     assert sorted(c.candidate_id for c in from_bag) == sorted(c.candidate_id for c in retained)
-    skill, view = REGISTRY["insertion"], skill_view("insertion")
-    world = skill.world(view, logging.getLogger("resimulate"))
-    try:
-        world.set_object(load_asset(str(truth.peg_urdf)))
-        world.set_partner(load_asset(str(truth.hole_urdf)))
-        again = skill.validate(world, random.Random(0).sample(from_bag, min(20, len(from_bag))), "resim", view)
-    finally:
-        world.close()
+    sample = random.Random(0).sample(from_bag, min(20, len(from_bag)))
+    again = simulate_pairs(REGISTRY["insertion"], skill_view("insertion"), load_asset(str(truth.peg_urdf)),
+                           load_asset(str(truth.hole_urdf)), sample, "resim", LOG)
     assert np.mean([c.validation.passed for c in again]) >= 0.95, [c.validation.failure_reason for c in again]

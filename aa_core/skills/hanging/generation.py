@@ -114,8 +114,7 @@ def _candidate(asset, partner, view, a, b, u_loop, turn, rot, grasp, k):
                       directions=(tuple(u_sup),), values=values),
         trajectory_family="thread-and-lower",
         trajectory=path_trajectory([start, threaded, lowered], steps, g, width, 2 * trial.finger_open,
-                                   trial.retreat_distance, view.gripper.approach_axis, trial.time_step,
-                                   view.gripper.ee_link),
+                                   trial.retreat_distance, view.gripper.approach_axis, trial.time_step),
         diversity=Diversity(approach_direction=tuple(-u_sup), contact_mode=GRASP_PREFIX + grasp.candidate_id,
                             trajectory_family="thread-and-lower", source="original"),
         sub_skill=SUB_SKILL)

@@ -108,8 +108,7 @@ def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source=
                       directions=(tuple(u),), values=values),
         trajectory_family="straight-insertion",
         trajectory=path_trajectory([pre, entry, final], steps, g, width, 2 * trial.finger_open,
-                                   trial.retreat_distance, view.gripper.approach_axis, trial.time_step,
-                                   view.gripper.ee_link),
+                                   trial.retreat_distance, view.gripper.approach_axis, trial.time_step),
         diversity=Diversity(approach_direction=tuple(u), contact_mode=GRASP_PREFIX + grasp.candidate_id,
                             trajectory_family="straight-insertion", source=source, parent_id=parent),
         sub_skill=SUB_SKILL)

@@ -127,8 +127,8 @@ def aligned_rotation(u_act, roll_act, u_pas, roll_pas, turn: float) -> np.ndarra
 
 
 def path_trajectory(path: Sequence[np.ndarray], steps: Sequence[int], grasp: np.ndarray, width: float,
-                    open_width: float, retreat: float, approach_axis, time_step: float,
-                    ee_link: str) -> Tuple[Waypoint, ...]:
+                    open_width: float, retreat: float, approach_axis,
+                    time_step: float) -> Tuple[Waypoint, ...]:
     """Waypoints of the hand: start, each path pose (closed at ``width``), release (open), retreat.
 
     ``path[0]`` is the start; ``steps[k]`` the trial steps to ``path[k + 1]``.

@@ -54,11 +54,16 @@ def run_pair_stages(skill: Skill, view, active: Asset, partner: Asset, grasps: S
     generated = skill.generate(active, view, budget, seed, None, log, pair=Pair(partner=partner, grasps=tuple(grasps)))
     optimized = skill.optimize(generated, active, view, skill.optimizer_model(view), log, partner=partner)
     feasible = [c for c in optimized if c.stage >= STAGE_IK_FEASIBLE][:validate]
-    world = skill.world(view, log)
+    return generated, optimized, simulate_pairs(skill, view, active, partner, feasible, "inprocess", log)
+
+
+def simulate_pairs(skill: Skill, view, active: Asset, partner: Asset, candidates: Sequence[Candidate],
+                   validator: str, logger: Optional[logging.Logger] = None) -> List[Candidate]:
+    """``candidates`` through ``skill``'s trial in a new world holding ``active`` and ``partner``."""
+    world = skill.world(view, logger or _LOG)
     try:
         world.set_object(active)
         world.set_partner(partner)
-        validated = skill.validate(world, feasible, "inprocess", view)
+        return skill.validate(world, list(candidates), validator, view)
     finally:
         world.close()
-    return generated, optimized, validated

@@ -27,8 +27,6 @@ from aa_core.skills.pairwise.config import PairView
 
 _LOG = logging.getLogger(__name__)
 CACHE = 16
-# m: pieces this close overlap (coal's exact test, less the margin PyBullet keeps around each body)
-TOUCH = 0.0
 
 
 class PiecesChecker:
