@@ -68,8 +68,6 @@ LINE_MAX_JUMP = 0.35
 DROP_CLEARANCE = 0.003
 # A settled object below this height (m) has fallen off the table.
 OFF_TABLE_Z = -0.05
-# Lowest point (m) of the hand allowed at a grasp or pre-grasp: above the table top.
-TABLE_CLEARANCE = 0.002
 
 # What _motions returns: the timed motions ("q_grasp" among them), or why not.
 Motion = Union[dict, RolloutAttempt]

@@ -60,7 +60,8 @@ from aa_core.errors import ConfigError
 from aa_core.hand.kinematics import HandKinematics
 from aa_core.hand.optimizer import HandGrasp, relaxed_joints
 from aa_core.hand.validation import JOINT_TORQUE, LATERAL_FRICTION
-from aa_core.rollout.episode import LINE_POINTS, TABLE_CLEARANCE, ArmEpisodeRunner, Motion, links_below, no_ik
+from aa_core.rollout.episode import LINE_POINTS, ArmEpisodeRunner, Motion, links_below, no_ik
+from aa_core.rollout.resting import TABLE_CLEARANCE
 from aa_core.rollout.types import RolloutAttempt
 from aa_core.schema import Asset, Candidate
 from aa_core.se3 import axis_angle_quat, matrix_to_quat, pose_matrix, quat_to_matrix

@@ -35,7 +35,8 @@ from aa_core.arm.model import ArmModel, ArmSpec
 from aa_core.arm.world import ArmWorld
 from aa_core.embodiment import Embodiment
 from aa_core.errors import ConfigError
-from aa_core.rollout.episode import LINE_POINTS, TABLE_CLEARANCE, ArmEpisodeRunner, Motion, no_ik
+from aa_core.rollout.episode import LINE_POINTS, ArmEpisodeRunner, Motion, no_ik
+from aa_core.rollout.resting import TABLE_CLEARANCE, hand_clear_of_table
 from aa_core.rollout.types import RolloutAttempt
 from aa_core.schema import Asset, Candidate, Params, Pose
 from aa_core.se3 import axis_angle_quat, compose, matrix_to_quat, pose_matrix, quat_to_matrix
@@ -101,12 +102,11 @@ class EpisodeRunner(ArmEpisodeRunner):
         inside the table (the bank is object-centric and knows no support) is
         not worth an IK solve.
         """
-        rot = np.stack([quat_to_matrix(q) for q in quats])               # (n, 3, 3)
-        low = np.einsum("nij,kj->nki", rot, self._hand_points)[..., 2].min(axis=1)  # lowest hand point offset
-        approach_z = rot[:, 2, :] @ self.approach_axis
-        z = positions[:, 2] + low
-        z_pre = z - self.ex.pregrasp_distance * approach_z
-        return (z >= TABLE_CLEARANCE) & (z_pre >= TABLE_CLEARANCE)
+        ee = np.tile(np.eye(4), (len(positions), 1, 1))
+        ee[:, :3, :3] = [quat_to_matrix(q) for q in quats]
+        ee[:, :3, 3] = positions
+        return hand_clear_of_table(ee, self._hand_points, self.approach_axis, self.ex.pregrasp_distance,
+                                   TABLE_CLEARANCE)
 
     # -- the episode's hooks ---------------------------------------------------
 

@@ -25,7 +25,7 @@ from aa_core.errors import AnnotateError
 from aa_core.schema import Asset, Candidate, Diversity, Params, Target
 from aa_core.skills.pairwise.candidates import (GRASP_PREFIX, aligned_rotation, grasp_centre, holding_grasps,
                                                  interleaved, matrix_of, pair_anchor, path_trajectory, pose_of,
-                                                 reversed_roles)
+                                                 reversed_roles, table_takeable)
 from aa_core.skills.pairwise.config import PairView
 from aa_core.skills.pairwise.frames import loop_frames, support_frames
 from aa_core.skills.skill import Pair
@@ -60,6 +60,7 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
     if not pair.grasps:
         raise AnnotateError(f"hanging: no retained grasp of {asset.name} to hold it by")
     tcp = view.gripper.tcp_offset
+    takeable = table_takeable(asset, view)
     com = np.asarray(asset.center_of_mass, float)
     offsets = np.linspace(-SPREAD, SPREAD, gen.rolls) if gen.rolls > 1 else np.zeros(1)
     poses = []
@@ -68,7 +69,7 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
         def clear(g, a=a):
             return float(np.linalg.norm(grasp_centre(g, tcp) - np.asarray(a.point))) >= a.radius + FINGER_KEEP_OUT
 
-        grasps = holding_grasps(pair.grasps, gen.grasps, clear)
+        grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable)
         u_sup = np.asarray(b.axis, float)
         engage = -u_sup
         for sign in (1.0, -1.0):

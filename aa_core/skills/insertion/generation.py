@@ -21,7 +21,7 @@ from aa_core.errors import AnnotateError
 from aa_core.schema import Asset, Candidate, Diversity, Params, Target
 from aa_core.skills.pairwise.candidates import (GRASP_PREFIX, aligned_rotation, grasp_centre, holding_grasps,
                                                  interleaved, matrix_of, pair_anchor, path_trajectory, pose_of,
-                                                 reversed_roles)
+                                                 reversed_roles, table_takeable)
 from aa_core.skills.pairwise.config import PairView
 from aa_core.skills.pairwise.frames import InsertionFrame, insertion_frames
 from aa_core.skills.skill import Pair
@@ -60,6 +60,7 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
     if not pair.grasps:
         raise AnnotateError(f"insertion: no retained grasp of {asset.name} to hold it by")
     tcp = view.gripper.tcp_offset
+    takeable = table_takeable(asset, view)
     # every (pair, turn) gets its grasps in turn, so a small budget still covers every pair
     poses = []
     for a, b in pairs:
@@ -71,7 +72,7 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
         def clear(g, a=a, behind=behind):
             return float(np.dot(np.asarray(a.point) - grasp_centre(g, tcp), a.axis)) >= behind
 
-        grasps = holding_grasps(pair.grasps, gen.grasps, clear)
+        grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable)
         for turn in turns(a, b, gen.rolls):
             rot = aligned_rotation(a.axis, a.roll, b.axis, b.roll, float(turn))
             final = np.eye(4)

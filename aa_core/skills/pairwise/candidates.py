@@ -18,10 +18,13 @@ release (fingers open) and the retreat.
 """
 from __future__ import annotations
 
-from typing import Dict, List, Sequence, Tuple
+from typing import Callable, Dict, List, Sequence, Tuple
 
 import numpy as np
+import trimesh
 
+from aa_core.physics.gripper_collision import load_gripper_model
+from aa_core.rollout.resting import TABLE_CLEARANCE, stable_faces, takeable_faces
 from aa_core.schema import Candidate, Pose, Waypoint
 from aa_core.se3 import matrix_to_quat, pose_matrix, rotation_about
 
@@ -66,15 +69,20 @@ def grasp_centre(g: Candidate, tcp_offset) -> np.ndarray:
     return t[:3, :3] @ np.asarray(tcp_offset, float) + t[:3, 3]
 
 
-def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None) -> List[Candidate]:
+def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable=None) -> List[Candidate]:
     """The ``count`` best of the active object's retained grasps, spread over its approach directions.
 
     Grasps come best first. ``clear`` (a predicate) marks the grasps whose hand
     keeps out of the passive object's way (the fingers above the part that goes
-    in); those come before the others. Taking them in turn from each approach
+    in), ``takeable`` those a robot can take the object by from a table
+    (:func:`table_takeable`). Grasps that are both come first, then the clear
+    ones (they pass the trial but not every one can be executed), then the
+    takeable ones, then the rest. Taking them in turn from each approach
     direction keeps a pair's candidates from all holding the object the same way.
     """
-    ordered = sorted(grasps, key=lambda g: not clear(g)) if clear is not None else list(grasps)
+    tests = [t for t in (clear, takeable) if t is not None]
+    rank = {g.candidate_id: sum((not t(g)) << (len(tests) - 1 - i) for i, t in enumerate(tests)) for g in grasps}
+    ordered = sorted(grasps, key=lambda g: rank[g.candidate_id])
     by_direction: Dict[Tuple, List[Candidate]] = {}
     for g in ordered:
         key = tuple(np.round(np.asarray(g.diversity.approach_direction, float), 1))
@@ -85,9 +93,36 @@ def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None) -> List[
         for q in queues:
             if q and len(out) < count:
                 out.append(q.pop(0))
-    if clear is not None:  # the clear ones first, whichever direction they come from
-        out.sort(key=lambda g: not clear(g))
+    out.sort(key=lambda g: rank[g.candidate_id])  # the best-ranked first, whichever direction they come from
     return out
+
+
+def table_takeable(asset, view) -> Callable[[Candidate], bool]:
+    """Predicate on the active object's grasps: some resting face of it on a table lets the open hand take it so.
+
+    The test the rollout makes before it presents the object
+    (:func:`aa_core.rollout.resting.takeable_faces`): the open hand, at the
+    grasp and at its pre-grasp, above the table top. The object's resting
+    faces are its hull's stable faces; the hand is the gripper's collision
+    model at the trial's opening.
+    """
+    model = load_gripper_model(view.hand)
+    placed = model.link_transforms(view.trial.finger_open)
+    hand = np.vstack([np.asarray(g.hull.vertices) @ placed[g.link][:3, :3].T + placed[g.link][:3, 3]
+                      for g in model.links])
+    hull = trimesh.convex.convex_hull(np.vstack([np.asarray(p.vertices, float).reshape(-1, 3)
+                                                 for p in asset.collision_parts]))
+    faces = stable_faces(hull, asset.center_of_mass)
+    pregrasp = (view.execution or view.hand.validation).pregrasp_distance
+    g = view.gripper
+    known: Dict[str, bool] = {}
+
+    def takeable(c: Candidate) -> bool:
+        if c.candidate_id not in known:
+            known[c.candidate_id] = bool(takeable_faces(hull, faces, matrix_of(c.params.ee_poses[0]), hand,
+                                                        g.approach_axis, g.tcp_offset, pregrasp, TABLE_CLEARANCE))
+        return known[c.candidate_id]
+    return takeable
 
 
 def interleaved(options: Sequence[Sequence], budget: int, seed: int) -> List:

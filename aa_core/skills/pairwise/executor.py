@@ -84,8 +84,8 @@ from aa_core.arm.world import ArmWorld
 from aa_core.errors import ConfigError, SimulationError
 from aa_core.physics.hand_world import CLOSE_SPEED_FRACTION, MAX_COMPOUND_PIECES, HandWorld, convex_pieces, min_jerk
 from aa_core.physics.pair_world import TOUCH, CarryOutcome
-from aa_core.rollout.episode import (DROP_CLEARANCE, LINE_POINTS, OFF_TABLE_Z, RECORD_HZ, Motion, approach_side,
-                                     no_ik)
+from aa_core.rollout.episode import DROP_CLEARANCE, LINE_POINTS, OFF_TABLE_Z, RECORD_HZ, Motion, approach_side, no_ik
+from aa_core.rollout.resting import TABLE_CLEARANCE, rolled, stable_faces, takeable_faces
 from aa_core.rollout.types import Rollout, RolloutAttempt
 from aa_core.schema import Asset, Candidate, Pose
 from aa_core.se3 import compose, invert, matrix_to_quat, pose_matrix, rotation_about
@@ -210,73 +210,8 @@ class PairArmWorld(ArmWorld):
         return self.joint_positions()[len(self.arm_joints):]
 
 
-def stable_faces(hull: trimesh.Trimesh, com) -> List[np.ndarray]:
-    """Rotations that lay a convex body on each face it can rest on, likeliest first.
-
-    A planar region of the hull (a facet, or a lone triangle) is a resting
-    face when the centre of mass ``com`` (3,) projects into it along its
-    normal; its likelihood is the solid angle it subtends from ``com`` (the
-    quasi-static chance of landing on it). Written out because trimesh's
-    ``compute_stable_poses`` does not return on some hulls (pybullet_data's mug).
-
-    Parameters
-    ----------
-    hull : trimesh.Trimesh
-        Closed and convex.
-    com : (3,) float
-
-    Returns
-    -------
-    rotations : list of (3, 3) float
-        Each turns its face's outward normal to (0, 0, -1) (the face down, in the body's frame otherwise).
-    """
-    com = np.asarray(com, dtype=float)
-    faces = np.asarray(hull.faces)
-    tri = np.asarray(hull.vertices)[faces] - com                    # (m, 3, 3) corners seen from the com
-    normals = np.asarray(hull.face_normals)
-    # solid angle of each triangle from the com (Van Oosterom and Strackee)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
-    num = np.einsum("ij,ij->i", a, np.cross(b, c))
-    den = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", a, c) * lb \
-        + np.einsum("ij,ij->i", b, c) * la
-    omega = np.abs(2.0 * np.arctan2(num, den))
-    grouped = set(int(k) for f in hull.facets for k in f)
-    regions = [np.asarray(f) for f in hull.facets] + [np.array([k]) for k in range(len(faces)) if k not in grouped]
-    out = []
-    for region in regions:
-        n = normals[region[0]]
-        # the com projected onto the region's plane, as barycentric coordinates in each of its triangles
-        foot = -np.dot(tri[region[0], 0], n) * n
-        bary = trimesh.triangles.points_to_barycentric(tri[region] , np.tile(foot, (len(region), 1)))
-        if not np.any(np.all(bary >= -1e-9, axis=1)):
-            continue
-        out.append((float(omega[region].sum()), _turn_onto(n, np.array([0.0, 0.0, -1.0]))))
-    return [r for _, r in sorted(out, key=lambda x: -x[0])]
-
-
-def _turn_onto(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(3, 3) the smallest rotation taking unit ``u`` onto unit ``v``."""
-    axis = np.cross(u, v)
-    s, c = float(np.linalg.norm(axis)), float(np.dot(u, v))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        other = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return rotation_about(other / np.linalg.norm(other), math.pi)
-    return rotation_about(axis / s, math.atan2(s, c))
-
-
 def _yaw(angle: float) -> np.ndarray:
     return rotation_about([0.0, 0.0, 1.0], angle)
-
-
-def _rolled(ee: np.ndarray, roll: float, axis, tcp) -> np.ndarray:
-    """(4, 4) the ee_link pose ``ee`` turned by ``roll`` about its ``axis`` through its ``tcp``."""
-    r = np.eye(4)
-    r[:3, :3] = rotation_about(axis, roll)
-    r[:3, 3] = np.asarray(tcp, float) - r[:3, :3] @ np.asarray(tcp, float)
-    return ee @ r
 
 
 def _angle(a, b) -> float:
@@ -421,24 +356,9 @@ class EpisodeRunner(GraspEpisodeRunner):
         return t
 
     def resting_faces(self, asset: Asset, grasp: np.ndarray) -> List[int]:
-        """Indices into the object's resting faces from which the hand can take it by ``grasp``.
-
-        ``grasp`` (4, 4) is the ee_link pose in the object's frame; the open
-        hand, at the grasp and at its pre-grasp, must stay above the table
-        (either half-turn about the approach axis). A face's height does not
-        depend on where on the table or at which yaw the object lies.
-        """
-        out = []
-        for k, face in enumerate(self._faces(asset)):
-            rest = np.eye(4)
-            rest[:3, :3] = face
-            rest[2, 3] = -float((np.asarray(self._hull(asset).vertices) @ face.T)[:, 2].min())
-            hands = [_rolled(rest @ grasp, roll, self.approach_axis, self.tcp) for roll in (0.0, math.pi)]
-            pos = np.array([h[:3, 3] for h in hands])
-            quat = np.array([matrix_to_quat(h[:3, :3]) for h in hands])
-            if self.clear_of_table(pos, quat).any():
-                out.append(k)
-        return out
+        """Indices into the object's resting faces from which the hand can take it by ``grasp`` (ee_link pose, object frame)."""
+        return takeable_faces(self._hull(asset), self._faces(asset), grasp, self._hand_points, self.approach_axis,
+                              self.tcp, self.ex.pregrasp_distance, TABLE_CLEARANCE)
 
     def face_for(self, asset: Asset, c: Candidate, scene: PairScene) -> int:
         """The resting face ``c``'s grasp takes the object from (index into its faces), or -1 (module docstring).
@@ -595,7 +515,7 @@ class EpisodeRunner(GraspEpisodeRunner):
         """
         ex, model = self.ex, self.model
         g = grasp_in_object(c)
-        picks = [_rolled(obj @ g, roll, self.approach_axis, self.tcp) for roll in (0.0, math.pi)]
+        picks = [rolled(obj @ g, roll, self.approach_axis, self.tcp) for roll in (0.0, math.pi)]
         solved = []
         for roll, pick in zip((0.0, math.pi), picks):
             ik = model.ik(pick[:3, 3], matrix_to_quat(pick[:3, :3]), q0=q_now, seed=seed)
@@ -625,7 +545,7 @@ class EpisodeRunner(GraspEpisodeRunner):
                 continue
             lifted = obj.copy()
             lifted[2, 3] += rise
-            held = _rolled(g, roll, self.approach_axis, self.tcp)
+            held = rolled(g, roll, self.approach_axis, self.tcp)
             width = 0.5 * float(c.params.widths[0]) if c.params.widths else self.trial.finger_open
             fingers = np.full(2, width)
             carry = self._carry(asset, c, scene, lift[-1], lifted, held, fingers, seed)
