@@ -154,7 +154,7 @@
           coupling_erp: 0.2
           collision_margin: 0.0001             # m PyBullet keeps around each object (default ~1 mm)
         generation:                            # aa_core/skills/pairwise/config.py
-          grasps: 12                           # best retained grasps of the peg tried per (peg, hole)
+          grasps: 12                           # retained grasps of the peg per pose (those free of the hole block along the path)
           clearance_min: 0.0002                # m: r_act + this <= r_pas (the paper's epsilon_clear)
           angle_max: 0.05                      # rad (the paper's epsilon_angle)
           rolls: 4                             # turns about the axis tried for a round pair

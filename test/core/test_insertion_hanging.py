@@ -12,8 +12,8 @@ from aa_core.errors import AnnotateError
 from aa_core.schema import STAGE_IK_FEASIBLE, Asset, MeshData, Params, Target
 from aa_core.se3 import rotation_about
 from aa_core.skills import REGISTRY
-from aa_core.skills.pairwise.candidates import (grasp_id, grasp_in_object, object_path, path_trajectory,
-                                                 pose_of, segment_steps)
+from aa_core.skills.pairwise.candidates import (grasp_id, grasp_in_object, holding_grasps, object_path,
+                                                 path_trajectory, pose_of, segment_steps)
 from aa_core.skills.pairwise.inprocess import simulate_pairs
 from aa_core.skills.skill import Pair
 from aa_testing import retained_grasps, run_pair_stages, skill_view
@@ -68,6 +68,29 @@ def moved(c, view, turn=np.eye(3), shift=(0.0, 0.0, 0.0)):
                                   widths=c.params.widths, directions=c.params.directions, values=c.params.values),
         trajectory=path_trajectory(path, segment_steps(c), grasp, c.params.widths[0], 2 * tr.finger_open,
                                    tr.retreat_distance, view.gripper.approach_axis, tr.time_step))
+
+
+def test_holding_grasps_come_clear_and_takeable_first_and_only_free_of_the_passive(peg3):
+    grasps = peg3[3]
+    ids = [g.candidate_id for g in grasps]
+    clear, takeable, blocked = set(ids[0::2]), set(ids[0::3]), set(ids[0::5])
+    asked = []
+
+    def free(g):
+        asked.append(g.candidate_id)
+        return g.candidate_id not in blocked
+
+    out = holding_grasps(grasps, 8, lambda g: g.candidate_id in clear, lambda g: g.candidate_id in takeable, free)
+    got = [g.candidate_id for g in out]
+    assert len(got) == 8 and not blocked & set(got)
+    classes = [(i not in clear) * 2 + (i not in takeable) for i in got]
+    assert classes == sorted(classes) and classes[0] == 0
+    # free is asked lazily: no more grasps than it took to find eight
+    assert len(asked) == 8 + len(blocked & set(asked))
+    # without predicates: the best grasp of each approach direction before any second one
+    plain = holding_grasps(grasps, 3)
+    directions = {tuple(np.round(g.diversity.approach_direction, 1)) for g in grasps}
+    assert len({tuple(np.round(g.diversity.approach_direction, 1)) for g in plain}) == min(3, len(directions))
 
 
 def test_a_correct_peg_in_hole_passes_and_passes_again_in_a_fresh_world(peg3):

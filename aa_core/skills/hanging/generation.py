@@ -9,7 +9,10 @@ ways) with its centre of mass below the loop, give or take ``rolls`` turns
 within ±40° about the support; the loop's centre starts ``pre_distance`` in
 front of the tip on the support's axis, slides along it to the rest point,
 and is lowered by ``lower`` (at most 0.8 of the gap between loop and support)
-before the release. Each pose is held by each of the object's best ``grasps``.
+before the release. Each pose is held by up to ``grasps`` of the object's
+retained grasps whose hand stays off the support along the path, those the
+arm can take the object by from a table and whose fingers are away from the
+loop first (:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
 
 In the candidate (:mod:`aa_core.skills.pairwise.candidates`) the passive axis is
 the way the loop moves on: from the tip towards the root (``-u_sup``).
@@ -17,7 +20,7 @@ the way the loop moves on: from the tip towards the root (``-u_sup``).
 from __future__ import annotations
 
 import logging
-from typing import List
+from typing import List, Tuple
 
 import numpy as np
 
@@ -28,6 +31,7 @@ from aa_core.skills.pairwise.candidates import (GRASP_PREFIX, aligned_rotation, 
                                                  reversed_roles, table_takeable)
 from aa_core.skills.pairwise.config import PairView
 from aa_core.skills.pairwise.frames import loop_frames, support_frames
+from aa_core.skills.pairwise.optimization import PairOptimizerModel
 from aa_core.skills.skill import Pair
 
 SUB_SKILL = "hang-on-support"
@@ -61,6 +65,7 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
         raise AnnotateError(f"hanging: no retained grasp of {asset.name} to hold it by")
     tcp = view.gripper.tcp_offset
     takeable = table_takeable(asset, view)
+    hands = PairOptimizerModel(view)
     com = np.asarray(asset.center_of_mass, float)
     offsets = np.linspace(-SPREAD, SPREAD, gen.rolls) if gen.rolls > 1 else np.zeros(1)
     poses = []
@@ -69,7 +74,6 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
         def clear(g, a=a):
             return float(np.linalg.norm(grasp_centre(g, tcp) - np.asarray(a.point))) >= a.radius + FINGER_KEEP_OUT
 
-        grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable)
         u_sup = np.asarray(b.axis, float)
         engage = -u_sup
         for sign in (1.0, -1.0):
@@ -77,19 +81,29 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
             hang = com - np.asarray(a.point, float)
             for turn in offsets:
                 rot = aligned_rotation(u_loop, hang, engage, _down_across(engage), float(turn))
+                path = _path(a, b, rot, gen)
+
+                def free(g, path=path):
+                    return hands.hand_clear(partner, matrix_of(g.params.ee_poses[0]), g.params.widths[0], path,
+                                            gen.collision_checks)
+
+                grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable, free)
                 poses.append([(a, b, u_loop, float(turn), rot, g) for g in grasps])
     out = [_candidate(asset, partner, view, *args, k) for k, args in enumerate(interleaved(poses, budget, seed))]
     logger.info("hanging: %d candidates on %d (loop, support) pairs", len(out), len(pairs))
     return out
 
 
-def _candidate(asset, partner, view, a, b, u_loop, turn, rot, grasp, k):
-    gen, trial = view.generation, view.trial
-    u_sup = np.asarray(b.axis, float)
-    # on the support's axis (the frame's point is on its top surface line), where the loop's centre goes
-    rest = np.asarray(b.root, float) + (b.free_length - b.clearance) * u_sup
-    gap = a.radius - b.radius
-    lower = min(gen.lower, 0.8 * max(gap, 0.0))
+def _rest(a, b, gen) -> Tuple[np.ndarray, float]:
+    """Where the loop's centre goes on the support's axis (its frame's point is on the top surface line), and
+    how far the loop is lowered there."""
+    rest = np.asarray(b.root, float) + (b.free_length - b.clearance) * np.asarray(b.axis, float)
+    return rest, min(gen.lower, 0.8 * max(a.radius - b.radius, 0.0))
+
+
+def _path(a, b, rot: np.ndarray, gen) -> List[np.ndarray]:
+    """The object's poses: the loop in front of the tip, threaded to the rest point, lowered."""
+    rest, lower = _rest(a, b, gen)
 
     def at(centre):
         t = np.eye(4)
@@ -97,9 +111,16 @@ def _candidate(asset, partner, view, a, b, u_loop, turn, rot, grasp, k):
         t[:3, 3] = centre - rot @ np.asarray(a.point, float)
         return t
 
-    start = at(rest + (b.clearance + gen.pre_distance) * u_sup)
-    threaded = at(rest)
-    lowered = at(rest - lower * np.array([0.0, 0.0, 1.0]))
+    return [at(rest + (b.clearance + gen.pre_distance) * np.asarray(b.axis, float)), at(rest),
+            at(rest - lower * np.array([0.0, 0.0, 1.0]))]
+
+
+def _candidate(asset, partner, view, a, b, u_loop, turn, rot, grasp, k):
+    gen, trial = view.generation, view.trial
+    u_sup = np.asarray(b.axis, float)
+    rest, lower = _rest(a, b, gen)
+    gap = a.radius - b.radius
+    start, threaded, lowered = _path(a, b, rot, gen)
     steps = (trial.motion_steps, max(trial.lower_steps, 1))
     g = matrix_of(grasp.params.ee_poses[0])
     width = grasp.params.widths[0]

@@ -7,8 +7,11 @@ of the same type, the object turns so that ``R u_act = u_pas`` with its
 cross-section matching the hole's (each turn of a polygon's symmetry, or
 ``rolls`` turns of a round pair), its tip starts at
 ``p_pre = p_pas − δ_pre u_pas`` and goes to ``p_pas + d u_pas``, ``d`` being
-``depth_fraction`` of ``min(ℓ_pas, ℓ_act)``. Each such pose is held by each of
-the object's best ``grasps`` (from its grasp bank).
+``depth_fraction`` of ``min(ℓ_pas, ℓ_act)``. Each such pose is held by up to
+``grasps`` of the object's retained grasps (from its grasp bank) whose hand
+stays off the hole block along the path, those the arm can take the object by
+from a table and whose fingers stay behind the inserted length first
+(:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from aa_core.skills.pairwise.candidates import (GRASP_PREFIX, aligned_rotation, 
                                                  reversed_roles, table_takeable)
 from aa_core.skills.pairwise.config import PairView
 from aa_core.skills.pairwise.frames import InsertionFrame, insertion_frames
+from aa_core.skills.pairwise.optimization import PairOptimizerModel
 from aa_core.skills.skill import Pair
 
 SUB_SKILL = "peg-in-hole"
@@ -61,6 +65,7 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
         raise AnnotateError(f"insertion: no retained grasp of {asset.name} to hold it by")
     tcp = view.gripper.tcp_offset
     takeable = table_takeable(asset, view)
+    hands = PairOptimizerModel(view)
     # every (pair, turn) gets its grasps in turn, so a small budget still covers every pair
     poses = []
     for a, b in pairs:
@@ -72,25 +77,37 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
         def clear(g, a=a, behind=behind):
             return float(np.dot(np.asarray(a.point) - grasp_centre(g, tcp), a.axis)) >= behind
 
-        grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable)
         for turn in turns(a, b, gen.rolls):
             rot = aligned_rotation(a.axis, a.roll, b.axis, b.roll, float(turn))
             final = np.eye(4)
             final[:3, :3] = rot
             final[:3, 3] = np.asarray(b.point) + depth * np.asarray(b.axis) - rot @ np.asarray(a.point)
+            path = _path(b, depth, final, gen.pre_distance)
+
+            def free(g, path=path):
+                return hands.hand_clear(partner, matrix_of(g.params.ee_poses[0]), g.params.widths[0], path,
+                                        gen.collision_checks)
+
+            grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable, free)
             poses.append([(a, b, float(turn), depth, final, g) for g in grasps])
     out = [_candidate(asset, partner, view, *args, k) for k, args in enumerate(interleaved(poses, budget, seed))]
     logger.info("insertion: %d candidates on %d (peg, hole) pairs", len(out), len(pairs))
     return out
 
 
+def _path(b: InsertionFrame, depth: float, final: np.ndarray, pre_distance: float) -> List[np.ndarray]:
+    """The object's poses: ``pre_distance`` before the entry, at the entry, ``depth`` in."""
+    u = np.asarray(b.axis, float)
+    pre = final.copy()
+    pre[:3, 3] -= (depth + pre_distance) * u
+    entry = final.copy()
+    entry[:3, 3] -= depth * u
+    return [pre, entry, final]
+
+
 def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source="original", parent=""):
     gen, trial = view.generation, view.trial
     u = np.asarray(b.axis, float)
-    pre = final.copy()
-    pre[:3, 3] -= (depth + gen.pre_distance) * u
-    entry = final.copy()
-    entry[:3, 3] -= depth * u
     # the approach to the entry gets a third of the steps, the insertion the rest
     steps = (trial.motion_steps // 3, trial.motion_steps - trial.motion_steps // 3)
     g = matrix_of(grasp.params.ee_poses[0])
@@ -108,7 +125,7 @@ def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source=
         params=Params(end_effectors=(view.gripper.ee_link,), ee_poses=(pose_of(final @ g),), widths=(width,),
                       directions=(tuple(u),), values=values),
         trajectory_family="straight-insertion",
-        trajectory=path_trajectory([pre, entry, final], steps, g, width, 2 * trial.finger_open,
+        trajectory=path_trajectory(_path(b, depth, final, gen.pre_distance), steps, g, width, 2 * trial.finger_open,
                                    trial.retreat_distance, view.gripper.approach_axis, trial.time_step),
         diversity=Diversity(approach_direction=tuple(u), contact_mode=GRASP_PREFIX + grasp.candidate_id,
                             trajectory_family="straight-insertion", source=source, parent_id=parent),

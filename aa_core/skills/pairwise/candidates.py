@@ -69,8 +69,8 @@ def grasp_centre(g: Candidate, tcp_offset) -> np.ndarray:
     return t[:3, :3] @ np.asarray(tcp_offset, float) + t[:3, 3]
 
 
-def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable=None) -> List[Candidate]:
-    """The ``count`` best of the active object's retained grasps, spread over its approach directions.
+def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable=None, free=None) -> List[Candidate]:
+    """At most ``count`` of the active object's retained grasps to hold one pose by, spread over approach directions.
 
     Grasps come best first. ``clear`` (a predicate) marks the grasps whose hand
     keeps out of the passive object's way (the fingers above the part that goes
@@ -79,12 +79,15 @@ def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable
     ones (they pass the trial but not every one can be executed), then the
     takeable ones, then the rest. Taking them in turn from each approach
     direction keeps a pair's candidates from all holding the object the same way.
+    ``free`` (a predicate asked in that order until ``count`` grasps pass it)
+    keeps only the grasps whose hand stays off the passive object along the
+    pose's path (the optimizer's ``hand_collision`` check): a pose no grasp
+    is free for gets none.
     """
     tests = [t for t in (clear, takeable) if t is not None]
     rank = {g.candidate_id: sum((not t(g)) << (len(tests) - 1 - i) for i, t in enumerate(tests)) for g in grasps}
-    ordered = sorted(grasps, key=lambda g: rank[g.candidate_id])
     by_direction: Dict[Tuple, List[Candidate]] = {}
-    for g in ordered:
+    for g in sorted(grasps, key=lambda g: rank[g.candidate_id]):
         key = tuple(np.round(np.asarray(g.diversity.approach_direction, float), 1))
         by_direction.setdefault(key, []).append(g)
     out: List[Candidate] = []
@@ -92,7 +95,9 @@ def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable
     while len(out) < count and any(queues):
         for q in queues:
             if q and len(out) < count:
-                out.append(q.pop(0))
+                g = q.pop(0)
+                if free is None or free(g):
+                    out.append(g)
     out.sort(key=lambda g: rank[g.candidate_id])  # the best-ranked first, whichever direction they come from
     return out
 

@@ -21,7 +21,8 @@ BLOCKS = ("validation", "generation", "augmentation")
 class PairGeneration:
     """The ``generation`` block: which (active, passive) frame pairs, holding grasps and poses become candidates.
 
-    ``grasps`` of the active object's best retained grasps hold it, per pair.
+    Up to ``grasps`` of the active object's retained grasps hold it, per pose
+    (:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
     Frames pair when their types match and ``r_act + clearance_min <= r_pas``
     (insertion) or ``r_loop >= r_support + clearance_min`` (hanging); the
     axes are aligned exactly, and a candidate whose axes end up more than

@@ -66,6 +66,13 @@ class PairOptimizerModel:
         return self._cached(("hand", partner.asset_id, finger),
                             lambda: GripperCollisionChecker(self.gripper, partner.collision_parts, finger))
 
+    def hand_clear(self, partner: Asset, grasp: np.ndarray, width: float, path: Sequence[np.ndarray],
+                   checks: int) -> bool:
+        """Does the hand holding the object by ``grasp`` ((4, 4) ee_link in the object's frame) at ``width``
+        stay off ``partner`` at ``checks`` poses along the object's ``path``?"""
+        hand = self.hand(partner, width)
+        return not any(hand.in_collision(t @ grasp) for t in along(path, checks))
+
     def objects(self, asset: Asset, partner: Asset) -> PiecesChecker:
         return self._cached(("pair", asset.asset_id, partner.asset_id),
                             lambda: PiecesChecker(asset.collision_parts, partner.collision_parts))
@@ -111,9 +118,8 @@ def optimize_pairs(candidates: Sequence[Candidate], asset: Asset, partner: Asset
             elif objects.in_collision(path[-1]):
                 reason = "collision_at_end"
             else:
-                hand = model.hand(partner, c.params.widths[0])
-                grasp = grasp_in_object(c)
-                if any(hand.in_collision(t @ grasp) for t in along(path, gen.collision_checks)):
+                if not model.hand_clear(partner, grasp_in_object(c), c.params.widths[0], path,
+                                        gen.collision_checks):
                     reason = "hand_collision"
         if reason:
             out.append(c.replace(validation=Validation(failure_reason=reason, embodiment=view.name)))
