@@ -106,8 +106,10 @@ def pair_suite(skill: str, seeds: int, folder: pathlib.Path) -> list:
 
     if skill == "insertion":
         sorter = shape_sorter(folder / "shape_sorter")
+        nuts = [pairwise_kinds.robosuite_nut_peg(shape, folder) for shape in pairwise_kinds.NUT_PEG]
         return ([(str(peg), str(hole)) for peg, hole, _ in pairwise_kinds.insertion_suite(range(seeds), folder)]
-                + [(str(sorter.parent / f"{peg}.urdf"), str(sorter)) for peg in ("cube", "prism", "cylinder")])
+                + [(str(sorter.parent / f"{peg}.urdf"), str(sorter)) for peg in ("cube", "prism", "cylinder")]
+                + [(str(n.nut_urdf), str(n.peg_urdf)) for n in nuts])
     if skill == "hanging":
         return [(str(loop), str(support)) for loop, support, _ in pairwise_kinds.hanging_suite(range(seeds), folder)]
     return []

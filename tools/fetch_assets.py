@@ -1,10 +1,11 @@
 """Fetch the third-party test assets that are not Python dependencies (`make setup` runs this).
 
-robosuite's household meshes (MIT licence) ship inside its 157 MB wheel,
-which also pulls in MuJoCo and more at install time. Only the meshes are
-needed, so the pinned wheel is downloaded without dependencies, checked
-against its hash, and the meshes, their textures and the licence are
-extracted under ``.venv/share/aa_assets/robosuite``; the wheel is deleted.
+robosuite's household meshes and its nut-assembly nuts and pegs (MJCF;
+MIT licence) ship inside its 157 MB wheel, which also pulls in MuJoCo and
+more at install time. Only these files are needed, so the pinned wheel is
+downloaded without dependencies, checked against its hash, and the meshes,
+their textures, the three MJCF files and the licence are extracted under
+``.venv/share/aa_assets/robosuite``; the wheel is deleted.
 The floating xArm gripper's URDF is converted from pybullet_data into
 ``.venv/share/aa_assets/xarm_gripper`` (``tools/xarm_gripper_urdf.py``).
 
@@ -43,12 +44,16 @@ import zipfile
 ROBOSUITE = "robosuite==1.5.2"
 ROBOSUITE_SHA256 = "b9e02df55de8949739de6ba1d196d2ba59cf33c51a76efcfbe5c2f73cdcf99ce"
 MESHES = ("milk", "can", "bread", "bottle", "cereal", "lemon")
+# the nut-assembly task's nuts and pegs: MJCF boxes and cylinders, converted by aa_core.assets.pairwise_kinds
+MJCF = ("objects/round-nut.xml", "objects/square-nut.xml", "arenas/pegs_arena.xml")
 PREFIX = "robosuite/models/assets/"
+# what .complete says once the files above are in place
+MARK = ROBOSUITE + " meshes, nuts and pegs"
 
 
 def fetch_robosuite(dest: pathlib.Path) -> None:
     marker = dest / ".complete"
-    if marker.exists() and marker.read_text().strip() == ROBOSUITE:
+    if marker.exists() and marker.read_text().strip() == MARK:
         return
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pip", "download", "-q", "--no-deps", "-d", tmp, ROBOSUITE],
@@ -62,6 +67,7 @@ def fetch_robosuite(dest: pathlib.Path) -> None:
         with zipfile.ZipFile(wheel) as zf:
             names = set(zf.namelist())
             wanted = {f"{PREFIX}objects/meshes/{m}.{ext}" for m in MESHES for ext in ("obj", "mtl")}
+            wanted |= {PREFIX + x for x in MJCF}
             for mtl in sorted(n for n in wanted if n.endswith(".mtl")):
                 for line in zf.read(mtl).decode().splitlines():
                     if line.startswith("map_Kd"):
@@ -76,7 +82,7 @@ def fetch_robosuite(dest: pathlib.Path) -> None:
                 out.write_bytes(zf.read(name))
             lic = next(n for n in names if n.endswith("dist-info/licenses/LICENSE"))
             (dest / "LICENSE").write_bytes(zf.read(lic))
-    marker.write_text(ROBOSUITE + "\n")
+    marker.write_text(MARK + "\n")
 
 
 MANI_SKILL = "mani-skill==3.0.1"

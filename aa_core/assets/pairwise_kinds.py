@@ -25,6 +25,7 @@ numbers are written with a fixed format.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import pathlib
@@ -35,7 +36,7 @@ import numpy as np
 import trimesh
 
 from aa_core.errors import AssetError, ConfigError
-from aa_core.se3 import rpy_to_matrix, transform
+from aa_core.se3 import rotation_about, rpy_to_matrix, transform
 
 PEG_SHAPES = {"round": 32, "square": 4, "triangle": 3}    # shape -> sides of its cross-section polygon
 # first vertex angle (rad): each polygon is symmetric under x -> -x, so a peg turned by pi about its
@@ -838,52 +839,295 @@ def _mug_path() -> pathlib.Path:
 _MUG_LOOP: List[LoopTruth] = []
 
 
+def measured_loop(path: pathlib.Path, kind: str, seed: int, axis: int, cuts: Sequence[float],
+                  grip_center) -> LoopTruth:
+    """The loop of an object's collision pieces, measured as the opening they enclose across coordinate ``axis``.
+
+    The opening is the hole of the union of the pieces' sections by the
+    planes ``axis = c`` for each ``c`` in ``cuts`` (the part common to all);
+    ``center`` and ``inner_radius`` are its largest inscribed circle.
+
+    Raises
+    ------
+    AssetError
+        The pieces do not enclose an opening on one of the planes.
+    """
+    import shapely
+    from shapely.geometry import Polygon
+
+    from aa_core.assets.loading import load_asset
+
+    asset = load_asset(str(path))
+    pieces = [trimesh.Trimesh(p.vertices, p.faces) for p in asset.collision_parts]
+    normal = np.eye(3)[axis]
+    keep = [k for k in range(3) if k != axis]
+    opening = None
+    for c in cuts:
+        regions = []
+        for piece in pieces:
+            cut = piece.section(plane_origin=c * normal, plane_normal=normal)
+            if cut is not None:
+                regions += [Polygon(loop[:, keep]).convex_hull for loop in cut.discrete]
+        union = shapely.union_all(regions)
+        holes = [Polygon(r) for g in getattr(union, "geoms", [union]) for r in g.interiors]
+        if not holes:
+            raise AssetError(f"{path}: the collision pieces enclose no opening at {'xyz'[axis]} = {c:g} m")
+        hole = max(holes, key=lambda h: h.area)
+        opening = hole if opening is None else opening.intersection(hole)
+    circle = shapely.maximum_inscribed_circle(opening, 1e-6)
+    centre2, _ = np.asarray(circle.coords)
+    centre = np.zeros(3)
+    centre[keep] = centre2
+    # the loop's extent along the axis: its thinnest piece's (a body spans more)
+    thickness = float(min(np.ptp(p.vertices[:, axis]) for p in pieces))
+    return LoopTruth(kind=kind, seed=int(seed), urdf=pathlib.Path(path), center=_tuple(centre),
+                     axis=_tuple(normal), inner_radius=float(circle.length), thickness=thickness,
+                     grip_center=_tuple(grip_center), mass=float(asset.mass))
+
+
 def mug_loop() -> LoopTruth:
     """Ground truth of pybullet_data's ``objects/mug.urdf`` handle, measured from its collision pieces.
 
     The mug (1 kg in its URDF, 0.082 m across, 0.1 m tall, standing on z = 0)
     has its handle on +y in the y-z plane, 0.011 m thick along x; its 6
     closed convex collision pieces (the body's hull and 5 handle pieces) close
-    the loop against the body. The opening is the hole of the union of the
-    pieces' sections by the planes x = -0.005, 0 and 0.005 (common to all
-    three); ``center`` and ``inner_radius`` are its largest inscribed circle
-    (about (0, 0.057, 0.050) m and 0.016 m), ``axis`` (1, 0, 0).
+    the loop against the body. :func:`measured_loop` across x at -0.005, 0
+    and 0.005 m gives ``center`` about (0, 0.057, 0.050) m, ``inner_radius``
+    0.016 m, ``axis`` (1, 0, 0).
 
     Raises
     ------
     AssetError
         The mug's pieces do not enclose an opening.
     """
-    if _MUG_LOOP:
-        return _MUG_LOOP[0]
-    import shapely
-    from shapely.geometry import Polygon
-
-    from aa_core.assets.loading import load_asset
-
-    path = _mug_path()
-    asset = load_asset(str(path))
-    pieces = [trimesh.Trimesh(p.vertices, p.faces) for p in asset.collision_parts]
-    thickness = float(np.ptp(np.concatenate([p.vertices[:, 0] for p in pieces[1:]])))
-    opening = None
-    for x in (-0.005, 0.0, 0.005):
-        regions = []
-        for piece in pieces:
-            cut = piece.section(plane_origin=(x, 0.0, 0.0), plane_normal=(1.0, 0.0, 0.0))
-            if cut is not None:
-                regions += [Polygon(loop[:, 1:]).convex_hull for loop in cut.discrete]
-        union = shapely.union_all(regions)
-        holes = [Polygon(r) for g in getattr(union, "geoms", [union]) for r in g.interiors]
-        if not holes:
-            raise AssetError(f"{path}: the collision pieces enclose no handle opening at x = {x:g} m")
-        hole = max(holes, key=lambda h: h.area)
-        opening = hole if opening is None else opening.intersection(hole)
-    circle = shapely.maximum_inscribed_circle(opening, 1e-6)
-    (cy, cz), _ = np.asarray(circle.coords)
-    _MUG_LOOP.append(LoopTruth(kind="mug", seed=0, urdf=path, center=(0.0, float(cy), float(cz)),
-                               axis=(1.0, 0.0, 0.0), inner_radius=float(circle.length), thickness=thickness,
-                               grip_center=(0.0, 0.0, 0.05), mass=float(asset.mass)))
+    if not _MUG_LOOP:
+        _MUG_LOOP.append(measured_loop(_mug_path(), "mug", 0, 0, (-0.005, 0.0, 0.005), (0.0, 0.0, 0.05)))
     return _MUG_LOOP[0]
+
+
+# --------------------------------------------------------------------------- scene-synthesizer's assets
+
+SYNTH_MUG_MASS = (0.25, 0.40)   # kg, a ceramic mug; scene-synthesizer's own <inertial> is not a mass
+HANDLE_SINK = 0.004             # m the handle's end sections are moved into the mug's body (-x)
+
+
+def synth_mug(folder, seed: int = 0) -> LoopTruth:
+    """Write scene-synthesizer's procedural mug (``MugAsset``) with its handle as convex pieces; its ground truth.
+
+    Its width, height and handle width and depth are drawn within ±20 % of
+    scene-synthesizer's defaults (0.1, 0.12; 0.015, 0.04 m), the handle's
+    height in [0.55, 0.7] of the mug's (its default 0.67).
+    The body is its convex hull (a closed cup: a hook goes through the
+    handle, not into the mug). The handle is a tube swept through
+    ``handle_num_sections_height + 1`` cross-sections; each pair of
+    neighbouring sections becomes one convex piece, as :func:`ring` builds
+    its loop, so the opening between the handle and the body stays open
+    (one hull of the handle would close it); its two end sections are moved
+    :data:`HANDLE_SINK` into the body, which they only touch. The mug stands on z = 0, its
+    handle on +x in the x-z plane; the loop is measured from the written
+    pieces (:func:`measured_loop`).
+
+    Files go to ``<folder>/synth_mug_s<seed>/mug.urdf`` with ``body.obj`` and ``handle_NN.obj``.
+
+    Raises
+    ------
+    AssetError
+        The handle's mesh is not laid out as sections (another scene-synthesizer version).
+    """
+    import scene_synthesizer.procedural_assets as pa
+
+    rng = _rng(seed, "synth_mug")
+    dims = {k: float(v * rng.uniform(0.8, 1.2)) for k, v in (("width", 0.1), ("height", 0.12),
+                                                           ("handle_width", 0.015), ("handle_depth", 0.04))}
+    # drawn apart from the height, a handle can reach below the mug's bottom
+    dims["handle_height"] = float(dims["height"] * rng.uniform(0.55, 0.7))
+    mass = float(rng.uniform(*SYNTH_MUG_MASS))
+    mug = pa.MugAsset(**dims)
+    scene = mug.as_trimesh_scene()
+    meshes = {}
+    for node in scene.graph.nodes_geometry:
+        t, geometry = scene.graph[node]
+        meshes[geometry.split("/")[-1]] = (np.asarray(scene.geometry[geometry].vertices) @ t[:3, :3].T + t[:3, 3])
+    body, handle = meshes.get("geometry_0"), meshes.get("handle")
+    ring_size = 8   # MugAsset's handle_num_segments_cross_section default
+    if body is None or handle is None or len(handle) % ring_size:
+        raise AssetError(f"scene-synthesizer's MugAsset is not a body and a handle of {ring_size}-vertex sections")
+    sections = handle.reshape(-1, ring_size, 3)
+    # the handle's ends only touch the body's outer wall (off its mid-plane they miss it): sink them in
+    sections[[0, -1]] -= [HANDLE_SINK, 0.0, 0.0]
+    out = _out(folder, f"synth_mug_s{int(seed)}")
+    where = f"synth_mug s{int(seed)}"
+    lift = -float(body[:, 2].min())
+    parts = [mesh_part("body", body + [0.0, 0.0, lift], out, where)]
+    parts += [mesh_part(f"handle_{k:02d}", np.concatenate(sections[k:k + 2]) + [0.0, 0.0, lift], out, where)
+              for k in range(len(sections) - 1)]
+    urdf = write_urdf(out / "mug.urdf", f"synth_mug_s{int(seed)}", parts, mass, (0.85, 0.85, 0.8, 1.0))
+    half = 0.25 * float(np.ptp(handle[:, 1]))
+    return measured_loop(urdf, "synth_mug", seed, 1, (-half, 0.0, half), (0.0, 0.0, 0.5 * dims["height"]))
+
+
+def synth_box_hole(peg: PegHolePair, folder, seed: int = 0) -> PegHolePair:
+    """Scene-synthesizer's box with a hole (``BoxWithHoleAsset``, its primitive boxes) sized for a square ``peg``.
+
+    The hole is square, ``peg.hole_apothem`` (the peg's apothem plus its
+    clearance) from its centre to each side, and goes through the box; the
+    box's outer width and depth are the hole plus walls drawn in
+    [0.015, 0.03] m, its height in [0.03, 0.06] m. The four boxes
+    scene-synthesizer builds around the hole are written with the top face
+    at z = 0, the hole centred on the origin going down -z (the frame of
+    :func:`peg_hole`'s block): standing on a floor, the hole is blind.
+
+    Returns
+    -------
+    pair : PegHolePair
+        ``peg``'s truth with this block as ``hole_urdf``, its ``depth`` the
+        box's height and ``through`` True.
+
+    Raises
+    ------
+    ConfigError
+        ``peg`` is not square.
+    """
+    import scene_synthesizer.procedural_assets as pa
+
+    if peg.shape != "square":
+        raise ConfigError(f"synth_box_hole: scene-synthesizer's hole is square, not {peg.shape}")
+    rng = _rng(seed, "synth_box_hole")
+    side = 2.0 * peg.hole_apothem
+    wall_x, wall_y, height = rng.uniform(0.015, 0.03), rng.uniform(0.015, 0.03), float(rng.uniform(0.03, 0.06))
+    box = pa.BoxWithHoleAsset(side + 2 * wall_x, side + 2 * wall_y, height, hole_width=side, hole_depth=side,
+                              use_primitives=True)
+    scene = box.as_trimesh_scene()
+    out = _out(folder, f"synth_box_hole_{peg.peg_urdf.parent.name}")
+    parts = []
+    for k, node in enumerate(sorted(scene.graph.nodes_geometry)):
+        t, geometry = scene.graph[node]
+        lo, hi = (np.asarray(scene.geometry[geometry].bounds) @ t[:3, :3].T + t[:3, 3])
+        lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+        parts.append(box_part(f"wall_{k}", hi - lo, 0.5 * (lo + hi) - [0.0, 0.0, 0.5 * height]))
+    block_mass = float(FIXTURE_DENSITY * sum(p.mesh.volume for p in parts))
+    hole_urdf = write_urdf(out / "box_hole.urdf", f"synth_box_hole_s{int(seed)}", parts, block_mass,
+                           (0.55, 0.45, 0.35, 1.0))
+    return dataclasses.replace(peg, hole_urdf=hole_urdf, depth=height, through=True,
+                               block_half_width=float(0.5 * side + min(wall_x, wall_y)))
+
+
+# --------------------------------------------------------------------------- robosuite's nuts and pegs
+
+ROBOSUITE = "aa_assets://robosuite"   # where `make setup` puts robosuite's files (tools/fetch_assets.py)
+NUT_PEG = {"square": ("objects/square-nut.xml", "peg1"), "round": ("objects/round-nut.xml", "peg2")}
+
+
+@dataclass(frozen=True)
+class NutPeg:
+    """Ground truth of one of robosuite's nut-assembly pairs (:func:`robosuite_nut_peg`).
+
+    Attributes
+    ----------
+    shape : str
+        ``square`` or ``round``.
+    nut_urdf, peg_urdf : pathlib.Path
+        The nut (active: its opening goes over the peg) and the peg standing on the floor (passive).
+    opening : float
+        m, from the nut's centre to the inner face of its nearest wall piece.
+    peg_radius : float
+        m, the square peg's half side or the round peg's radius.
+    nut_thickness, peg_height : float
+        m, the nut along its z axis; the peg above the table top.
+    nut_mass : float
+        kg, written in the nut's ``<inertial>``.
+    """
+
+    shape: str
+    nut_urdf: pathlib.Path
+    peg_urdf: pathlib.Path
+    opening: float
+    peg_radius: float
+    nut_thickness: float
+    peg_height: float
+    nut_mass: float
+
+
+def _mjcf_box(geom, name: str, shift=(0.0, 0.0, 0.0)) -> UrdfPart:
+    """A URDF box part of an MJCF box ``geom`` (half sizes, a position and an optional ``axisangle``)."""
+    half = [float(x) for x in geom.get("size").split()]
+    pos = np.asarray([float(x) for x in geom.get("pos", "0 0 0").split()]) + shift
+    rpy = (0.0, 0.0, 0.0)
+    if geom.get("axisangle"):
+        x, y, z, angle = (float(v) for v in geom.get("axisangle").split())
+        rpy = _rpy(rotation_about((x, y, z), angle))
+    return box_part(name, 2.0 * np.asarray(half), pos, rpy)
+
+
+def robosuite_nut_peg(shape: str, folder) -> NutPeg:
+    """Write robosuite's nut-assembly nut and its peg (``shape`` ``square`` or ``round``) as URDFs; their truth.
+
+    The nut (``objects/<shape>-nut.xml``) is robosuite's boxes: four (square)
+    or eight (round) walls round an opening and a handle on +x, centred on
+    its origin, its mass robosuite's density (100 kg/m^3) times its volume
+    clipped to :data:`ACTIVE_MASS`. The peg (``peg1``, a 32 mm square box,
+    or ``peg2``, a 20 mm radius cylinder, of ``arenas/pegs_arena.xml``) is
+    written from the table top up, the part robosuite's arena leaves above
+    its table, standing on z = 0. The opening is wider than the peg (6.75 mm
+    of clearance per side for the square pair, 11.2 mm for the round one), as
+    in robosuite's task.
+
+    Files go to ``<folder>/robosuite_<shape>_nut/``: ``nut.urdf`` and ``peg.urdf``.
+
+    Raises
+    ------
+    ConfigError
+        Unknown shape.
+    AssetError
+        robosuite's files are not installed (`make setup` fetches them) or not as expected.
+    """
+    import xml.etree.ElementTree as ET
+
+    from aa_core.embodiment import resolve_data_uri
+
+    if shape not in NUT_PEG:
+        raise ConfigError(f"robosuite_nut_peg: shape must be one of {', '.join(NUT_PEG)}, got {shape!r}")
+    root = resolve_data_uri(ROBOSUITE)
+    nut_file, peg_name = NUT_PEG[shape]
+    try:
+        nut_xml = ET.parse(root / nut_file).getroot()
+        arena = ET.parse(root / "arenas/pegs_arena.xml").getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise AssetError(f"robosuite's nut-assembly files under {root}: {exc} (`make setup` fetches them)") from exc
+    body = nut_xml.find(".//body[@name='object']")
+    peg_body = arena.find(f".//body[@name='{peg_name}']")
+    table = arena.find(".//body[@name='table']")
+    if body is None or peg_body is None or table is None:
+        raise AssetError(f"{root}: robosuite's nut-assembly files lack the nut, {peg_name} or the table")
+    out = _out(folder, f"robosuite_{shape}_nut")
+    walls = [g for g in body.findall("geom") if g.get("type") == "box"]
+    nut = [_mjcf_box(g, f"nut_{k}") for k, g in enumerate(walls)]
+    density = float(walls[0].get("density", 100.0))
+    nut_mass = float(np.clip(density * sum(p.mesh.volume for p in nut), *ACTIVE_MASS))
+    nut_urdf = write_urdf(out / "nut.urdf", f"robosuite_{shape}_nut", nut, nut_mass,
+                          (0.75, 0.6, 0.3, 1.0) if shape == "square" else (0.7, 0.7, 0.72, 1.0))
+    # the nut's opening: the walls' nearest inner faces to its centre (the handle is on +x, beyond them)
+    centre = np.zeros(3)
+    opening = min(trimesh.proximity.closest_point(p.mesh, [centre])[1][0] for p in nut)
+    top = float(table.get("pos").split()[2]) + float(table.find("geom").get("size").split()[2])
+    base = np.asarray([float(x) for x in peg_body.get("pos").split()])
+    geom = next(g for g in peg_body.findall("geom") if g.get("group") == "0")
+    size = [float(x) for x in geom.get("size").split()]
+    low, high = base[2] - size[-1], base[2] + size[-1]
+    height = high - top
+    if height <= 0 or low > top:
+        raise AssetError(f"{root}: {peg_name} does not stand on the table")
+    if geom.get("type") == "box":
+        peg = [box_part("peg", (2 * size[0], 2 * size[1], height), (0.0, 0.0, height / 2))]
+        radius = min(size[0], size[1])
+    else:
+        peg = [cylinder_part("peg", size[0], (0.0, 0.0, 0.0), (0.0, 0.0, height))]
+        radius = size[0]
+    peg_urdf = write_urdf(out / "peg.urdf", f"robosuite_{peg_name}", peg, float(FIXTURE_DENSITY * peg[0].mesh.volume),
+                          (0.5, 0.5, 0.55, 1.0))
+    thickness = float(np.ptp(np.concatenate([p.mesh.vertices[:, 2] for p in nut])))
+    return NutPeg(shape=shape, nut_urdf=nut_urdf, peg_urdf=peg_urdf, opening=float(opening),
+                  peg_radius=float(radius), nut_thickness=thickness, peg_height=float(height), nut_mass=nut_mass)
 
 
 # --------------------------------------------------------------------------- suites
@@ -898,33 +1142,40 @@ class HangingCase:
 
 def insertion_suite(seeds: Sequence[int], folder,
                     clearances: Sequence[float] = (0.001, 0.002, 0.004)) -> List[tuple]:
-    """Peg-hole pairs: every shape x every clearance (m) per seed, 9 per seed by default.
+    """Peg-hole pairs: every shape x every clearance (m) per seed, and the seed's square peg at 2 mm in
+    scene-synthesizer's box (:func:`synth_box_hole`); 10 per seed by default.
 
     Triangular pegs carry a grip (see :func:`peg_hole`).
 
     Returns
     -------
     cases : list of (peg_urdf, hole_urdf, PegHolePair)
-        Ordered by seed, shape (round, square, triangle), clearance.
+        Ordered by seed, shape (round, square, triangle), clearance, then the box.
     """
-    return [(p.peg_urdf, p.hole_urdf, p) for seed in seeds for shape in PEG_SHAPES for c in clearances
-            for p in [peg_hole(shape, c, folder, seed=seed, grip=shape == "triangle")]]
+    cases = []
+    for seed in seeds:
+        cases += [(p.peg_urdf, p.hole_urdf, p) for shape in PEG_SHAPES for c in clearances
+                  for p in [peg_hole(shape, c, folder, seed=seed, grip=shape == "triangle")]]
+        box = synth_box_hole(peg_hole("square", 0.002, folder, seed=seed), folder, seed)
+        cases.append((box.peg_urdf, box.hole_urdf, box))
+    return cases
 
 
 def hanging_suite(seeds: Sequence[int], folder) -> List[tuple]:
-    """Loops on supports: the seed's ring and the mug, each on the seed's hook, mug tree and wall peg; 6 per seed.
+    """Loops on supports: the seed's ring, pybullet_data's mug and the seed's scene-synthesizer mug
+    (:func:`synth_mug`), each on the seed's hook, mug tree and wall peg; 9 per seed.
 
     The mug tree's truth holds 2-4 branches; a case is solved on any of them.
 
     Returns
     -------
     cases : list of (active_urdf, passive_urdf, HangingCase)
-        Ordered by seed, loop (ring, mug), support (hook, mug tree, wall peg).
+        Ordered by seed, loop (ring, mug, scene-synthesizer mug), support (hook, mug tree, wall peg).
     """
     cases = []
     mug = mug_loop()
     for seed in seeds:
         supports = [hook(folder, seed), mug_tree(folder, seed), wall_peg(folder, seed)]
-        for loop in (ring(folder, seed), mug):
+        for loop in (ring(folder, seed), mug, synth_mug(folder, seed)):
             cases += [(loop.urdf, s.urdf, HangingCase(loop, s)) for s in supports]
     return cases

@@ -7,13 +7,14 @@ import pybullet as p
 import pytest
 
 from aa_core.assets.loading import load_asset
+from aa_core.assets import pairwise_kinds as pk
 from aa_core.assets.pairwise_kinds import hook, mug_loop, peg_hole, ring
 from aa_core.errors import AnnotateError
 from aa_core.schema import STAGE_IK_FEASIBLE, Asset, MeshData, Params, Target
 from aa_core.se3 import rotation_about
 from aa_core.skills import REGISTRY
 from aa_core.skills.pairwise.candidates import (grasp_id, grasp_in_object, holding_grasps, object_path,
-                                                 path_trajectory, pose_of, segment_steps)
+                                                 path_trajectory, pose_of, segment_steps, value)
 from aa_core.skills.pairwise.inprocess import simulate_pairs
 from aa_core.skills.skill import Pair
 from aa_testing import retained_grasps, run_pair_stages, skill_view
@@ -171,6 +172,25 @@ def test_reversed_roles_and_a_missing_partner_are_refused(peg3, mug_hook):
         INSERTION.generate(peg, skill_view("insertion"), 10, 0, None, LOG)
     with pytest.raises(AnnotateError, match="no retained grasp"):
         INSERTION.generate(peg, skill_view("insertion"), 10, 0, None, LOG, pair=Pair(partner=hole, grasps=()))
+
+
+def test_robosuites_nut_goes_over_its_peg_and_no_entry_starts_under_the_floor(folder):
+    """A through opening of the active object (robosuite's square nut) goes over the partner's peg: the
+    peg-in-hole trial with the roles of the frames turned; the peg's foot, on the floor, offers no entry."""
+    pair = pk.robosuite_nut_peg("square", folder)
+    nut, post = load_asset(str(pair.nut_urdf)), load_asset(str(pair.peg_urdf))
+    generated, _, validated = run_pair_stages(INSERTION, nut, post, retained_grasps(nut), 48, 16)
+    assert generated and all(c.sub_skill == "nut-on-peg" for c in generated)
+    for c in generated:
+        start = object_path(c)[0]
+        assert min(float(np.min(np.asarray(p.vertices) @ start[:3, 2] + start[2, 3])) for p in nut.collision_parts) > 0
+        assert value(c, "clearance") == pytest.approx(pair.opening - pair.peg_radius, abs=5e-4)
+    passed = [c for c in validated if c.validation.passed]
+    assert passed
+    again = simulate(INSERTION, nut, post, passed[:3])
+    assert all(c.validation.passed for c in again)
+    # the nut ends round the peg, its entry below the peg's tip
+    assert all(c.validation.metric("depth_after_release") > value(c, "depth") - 0.005 for c in again)
 
 
 def test_the_same_seed_gives_the_same_candidates(peg3):

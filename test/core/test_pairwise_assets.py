@@ -226,9 +226,10 @@ def test_peg_falls_into_a_wide_hole_and_stays_on_a_narrow_one(tmp_path):
 
 def test_insertion_suite_size(tmp_path):
     cases = pk.insertion_suite([0, 1], tmp_path)
-    assert len(cases) == 2 * 3 * 3
+    assert len(cases) == 2 * (3 * 3 + 1)
     assert {(t.shape, t.clearance) for _, _, t in cases} == {
         (s, c) for s in pk.PEG_SHAPES for c in (0.001, 0.002, 0.004)}
+    assert sum(hole.name == "box_hole.urdf" for _, hole, _ in cases) == 2
     assert all(peg.is_file() and hole.is_file() for peg, hole, _ in cases)
 
 
@@ -369,7 +370,7 @@ def test_ring_and_mug_stay_on_a_hook_and_a_wall_peg(tmp_path):
 
 def test_hanging_suite_size_and_fit(tmp_path):
     cases = pk.hanging_suite([0, 1], tmp_path)
-    assert len(cases) == 2 * 2 * 3
+    assert len(cases) == 2 * 3 * 3
     for active, passive, case in cases:
         assert active.is_file() and passive.is_file()
         # every loop threads every support of its case with room to spare
@@ -467,3 +468,57 @@ def test_face_soup_is_welded_only_when_no_piece_comes_out():
     two = trimesh.util.concatenate([box, box.copy().apply_translation((0.1, 0, 0))])
     warnings = []
     assert len(_convex_pieces(two, "two.obj", warnings)) == 2 and warnings == []
+
+
+# --------------------------------------------------------------------------- scene-synthesizer's assets
+
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_a_scene_synthesizer_mug_keeps_its_handle_open_and_is_found_as_a_loop(tmp_path, seed):
+    from aa_core.skills.pairwise.frames import loop_frames
+
+    truth = pk.synth_mug(tmp_path, seed)
+    mug = load_asset(str(truth.urdf))
+    assert len(mug.collision_parts) > 2 and abs(mug.mass - truth.mass) < 1e-9
+    assert min(np.asarray(p.vertices)[:, 2].min() for p in mug.collision_parts) == pytest.approx(0.0, abs=1e-9)
+    assert 0.008 < truth.inner_radius < 0.03 and truth.center[0] > 0.03
+    loop = max(loop_frames(mug), key=lambda f: f.score)
+    assert abs(abs(loop.axis[1]) - 1.0) < 1e-3
+    # the loop found is a circle in the opening of the handle's mid-plane, not much smaller than its largest one
+    section = _section(_hulls(truth.urdf), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), drop=1)
+    opening = max((Polygon(r) for g in getattr(section, "geoms", [section]) for r in g.interiors),
+                  key=lambda h: h.area)
+    assert opening.contains(Point(loop.point[0], loop.point[2]).buffer(loop.radius - 0.001))
+    assert 0.6 * truth.inner_radius < loop.radius < truth.inner_radius + 1e-4
+    assert _files(truth.urdf.parent) == _files(pk.synth_mug(tmp_path / "again", seed).urdf.parent)
+
+
+def test_a_scene_synthesizer_box_takes_a_square_peg_and_refuses_other_shapes(tmp_path):
+    from aa_core.skills.pairwise.frames import insertion_frames
+
+    peg = pk.peg_hole("square", 0.002, tmp_path, seed=1)
+    pair = pk.synth_box_hole(peg, tmp_path, seed=1)
+    block = load_asset(str(pair.hole_urdf))
+    entry = next(f for f in insertion_frames(block, "passive") if f.axis[2] < -0.99)
+    assert entry.kind == "square" and np.linalg.norm(entry.point) < 1e-4
+    assert entry.radius == pytest.approx(peg.hole_apothem, abs=2e-4)
+    assert entry.depth == pytest.approx(pair.depth, abs=1e-3)
+    with pytest.raises(ConfigError):
+        pk.synth_box_hole(pk.peg_hole("round", 0.002, tmp_path, seed=1), tmp_path)
+
+
+@pytest.mark.parametrize("shape,clearance", [("square", 0.00675), ("round", 0.011176)])
+def test_robosuites_nuts_fit_their_pegs_as_in_its_task(tmp_path, shape, clearance):
+    from aa_core.skills.pairwise.frames import insertion_frames
+
+    pair = pk.robosuite_nut_peg(shape, tmp_path)
+    assert pair.opening - pair.peg_radius == pytest.approx(clearance, abs=1e-5)
+    assert pair.nut_thickness == pytest.approx(0.02) and pair.peg_height == pytest.approx(0.15)
+    nut, peg = load_asset(str(pair.nut_urdf)), load_asset(str(pair.peg_urdf))
+    holes = insertion_frames(nut, "passive")
+    assert len(holes) == 2 and all(h.through and h.kind == shape for h in holes)
+    assert all(h.radius == pytest.approx(pair.opening, abs=3e-4) for h in holes)
+    tip = max(insertion_frames(peg, "active"), key=lambda f: f.point[2])
+    assert tip.kind == shape and tip.point[2] == pytest.approx(pair.peg_height, abs=1e-3)
+    assert tip.radius == pytest.approx(pair.peg_radius, abs=3e-4)
+    with pytest.raises(ConfigError):
+        pk.robosuite_nut_peg("hexagon", tmp_path)

@@ -11,12 +11,19 @@ cross-section matching the hole's (each turn of a polygon's symmetry, or
 ``grasps`` of the object's retained grasps (from its grasp bank) whose hand
 stays off the hole block along the path, those the arm can take the object by
 from a table and whose fingers stay behind the inserted length first
-(:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
+(:func:`~aa_core.skills.pairwise.candidates.holding_grasps`). A pose whose
+start would put the object under the floor the partner stands on (the far
+entry of a through hole, the foot of a peg) is left out.
+
+The same construction puts a through opening of the object (a nut, a
+washer) over a peg of the partner (``sub_skill`` ``nut-on-peg``): the
+opening's entry leads, the peg's tip is the entry (:func:`frame_pairs`).
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
-from typing import List
+from typing import List, Tuple
 
 import numpy as np
 
@@ -30,25 +37,49 @@ from aa_core.skills.pairwise.frames import InsertionFrame, insertion_frames
 from aa_core.skills.pairwise.optimization import PairOptimizerModel
 from aa_core.skills.skill import Pair
 
-SUB_SKILL = "peg-in-hole"
+# a peg into an opening, or an opening (a nut) over a peg
+SUB_SKILLS = {False: "peg-in-hole", True: "nut-on-peg"}
 # m: a finger pad's half-width along the peg, kept out of the hole
 FINGER_KEEP_OUT = 0.015
 AFFORDANCE = "insert-into"
 
 
-def frame_pairs(active: List[InsertionFrame], passive: List[InsertionFrame], asset: Asset, partner: Asset):
-    """(active, passive) frames of the same type; AnnotateError naming what is missing or reversed."""
-    if not passive:
+def frame_pairs(asset: Asset, partner: Asset) -> List[Tuple[InsertionFrame, InsertionFrame, bool]]:
+    """(active, passive, over) frames of the same type; AnnotateError naming what is missing or reversed.
+
+    A peg of the asset into an opening of the partner, or (``over`` True) a
+    through opening of the asset (a nut, a washer, a ring) over a peg of the
+    partner, with both frames turned into the peg-in-hole form
+    (:func:`_over_frames`). A blind opening of the asset is never moved onto
+    the partner's peg: that is a peg and a hole with the roles reversed.
+    """
+    pegs, openings = insertion_frames(asset, "active"), insertion_frames(partner, "passive")
+    nuts = [h for h in insertion_frames(asset, "passive") if h.through]
+    posts = insertion_frames(partner, "active") if nuts else []
+    pairs = [(a, b, False) for a in pegs for b in openings if a.kind == b.kind]
+    pairs += [(*_over_frames(h, q), True) for h in nuts for q in posts if h.kind == q.kind]
+    if pairs:
+        return pairs
+    if not openings and not (nuts and posts):
         raise AnnotateError(reversed_roles("insertion", asset, partner, bool(insertion_frames(asset, "passive")),
                                            bool(insertion_frames(partner, "active")), "opening to insert into"))
-    if not active:
+    if not pegs and not nuts:
         raise AnnotateError(f"insertion: {asset.name} has no peg, plug or other protrusion to insert")
-    pairs = [(a, b) for a in active for b in passive if a.kind == b.kind]
-    if not pairs:
-        raise AnnotateError(f"insertion: no type matches between {asset.name}'s "
-                            f"{sorted({a.kind for a in active})} and {partner.name}'s openings "
-                            f"{sorted({b.kind for b in passive})}")
-    return pairs
+    raise AnnotateError(f"insertion: no type matches between {asset.name}'s "
+                        f"{sorted({a.kind for a in pegs + nuts})} and {partner.name}'s "
+                        f"{sorted({b.kind for b in openings + posts})}")
+
+
+def _over_frames(opening: InsertionFrame, peg: InsertionFrame) -> Tuple[InsertionFrame, InsertionFrame]:
+    """The asset's through ``opening`` going over the partner's ``peg`` as (active, passive) peg-in-hole frames.
+
+    The opening's entry leads (its axis turned outward: the way the asset
+    moves), the peg's tip is the entry, its axis turned into the peg (the way
+    the asset moves along it); depths and radii stay the opening's and the
+    peg's own.
+    """
+    return (dataclasses.replace(opening, role="active", axis=-np.asarray(opening.axis, float), through=False),
+            dataclasses.replace(peg, role="passive", axis=-np.asarray(peg.axis, float)))
 
 
 def turns(a: InsertionFrame, b: InsertionFrame, rolls: int) -> np.ndarray:
@@ -60,7 +91,7 @@ def turns(a: InsertionFrame, b: InsertionFrame, rolls: int) -> np.ndarray:
 def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pair: Pair,
                        logger: logging.Logger) -> List[Candidate]:
     gen, partner = view.generation, pair.partner
-    pairs = frame_pairs(insertion_frames(asset, "active"), insertion_frames(partner, "passive"), asset, partner)
+    pairs = frame_pairs(asset, partner)
     if not pair.grasps:
         raise AnnotateError(f"insertion: no retained grasp of {asset.name} to hold it by")
     tcp = view.gripper.tcp_offset
@@ -68,7 +99,9 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
     hands = PairOptimizerModel(view)
     # every (pair, turn) gets its grasps in turn, so a small budget still covers every pair
     poses = []
-    for a, b in pairs:
+    floor = _floor(partner)
+    below = 0
+    for a, b, over in pairs:
         depth = gen.depth_fraction * min(b.depth, a.depth)
         # the fingers must stay out of the hole: grasps whose centre is farther behind the tip than the depth
         # (plus a finger's half-width) come first
@@ -83,16 +116,30 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
             final[:3, :3] = rot
             final[:3, 3] = np.asarray(b.point) + depth * np.asarray(b.axis) - rot @ np.asarray(a.point)
             path = _path(b, depth, final, gen.pre_distance)
+            if _lowest(asset, path[0]) < floor:   # an entry from under the floor the partner stands on
+                below += 1
+                continue
 
             def free(g, path=path):
                 return hands.hand_clear(partner, matrix_of(g.params.ee_poses[0]), g.params.widths[0], path,
                                         gen.collision_checks)
 
             grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable, free)
-            poses.append([(a, b, float(turn), depth, final, g) for g in grasps])
+            poses.append([(a, b, over, float(turn), depth, final, g) for g in grasps])
     out = [_candidate(asset, partner, view, *args, k) for k, args in enumerate(interleaved(poses, budget, seed))]
-    logger.info("insertion: %d candidates on %d (peg, hole) pairs", len(out), len(pairs))
+    logger.info("insertion: %d candidates on %d (peg, hole) pairs, %d poses entering from under the floor left out",
+                len(out), len(pairs), below)
     return out
+
+
+def _floor(partner: Asset) -> float:
+    """z of the floor the partner stands on in its trial (its lowest point, or 0 for a fixture above it)."""
+    return min(min(float(np.min(np.asarray(p.vertices)[:, 2])) for p in partner.collision_parts), 0.0)
+
+
+def _lowest(asset: Asset, pose: np.ndarray) -> float:
+    """The asset's lowest z at ``pose`` (4, 4), a hair's tolerance added."""
+    return min(float(np.min(np.asarray(p.vertices) @ pose[:3, 2] + pose[2, 3])) for p in asset.collision_parts) + 1e-4
 
 
 def _path(b: InsertionFrame, depth: float, final: np.ndarray, pre_distance: float) -> List[np.ndarray]:
@@ -105,7 +152,7 @@ def _path(b: InsertionFrame, depth: float, final: np.ndarray, pre_distance: floa
     return [pre, entry, final]
 
 
-def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source="original", parent=""):
+def _candidate(asset, partner, view, a, b, over, turn, depth, final, grasp, k, source="original", parent=""):
     gen, trial = view.generation, view.trial
     u = np.asarray(b.axis, float)
     # the approach to the entry gets a third of the steps, the insertion the rest
@@ -113,7 +160,9 @@ def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source=
     g = matrix_of(grasp.params.ee_poses[0])
     width = grasp.params.widths[0]
     anchor = pair_anchor(a.anchor, b.anchor)
-    values = (("depth", depth), ("pre_distance", gen.pre_distance), ("clearance", b.radius - a.radius),
+    # over a peg the asset's opening is the wider one
+    gap = a.radius - b.radius if over else b.radius - a.radius
+    values = (("depth", depth), ("pre_distance", gen.pre_distance), ("clearance", gap),
               ("turn", turn), ("r_active", a.radius), ("r_passive", b.radius), ("hole_depth", b.depth),
               ("peg_length", a.depth), ("grasp_score", grasp.score),
               *((f"steps_{j}", float(n)) for j, n in enumerate(steps)))
@@ -129,4 +178,4 @@ def _candidate(asset, partner, view, a, b, turn, depth, final, grasp, k, source=
                                    trial.retreat_distance, view.gripper.approach_axis, trial.time_step),
         diversity=Diversity(approach_direction=tuple(u), contact_mode=GRASP_PREFIX + grasp.candidate_id,
                             trajectory_family="straight-insertion", source=source, parent_id=parent),
-        sub_skill=SUB_SKILL)
+        sub_skill=SUB_SKILLS[over])
