@@ -177,8 +177,11 @@ def mass_properties(parts: Sequence[UrdfPart], mass: float) -> Tuple[np.ndarray,
 
 
 def write_urdf(path: pathlib.Path, name: str, parts: Sequence[UrdfPart], mass: float,
-               rgba=(0.7, 0.7, 0.7, 1.0)) -> pathlib.Path:
+               rgba=(0.7, 0.7, 0.7, 1.0), visuals: Optional[Sequence[UrdfPart]] = None) -> pathlib.Path:
     """Write a one-link URDF: a ``<visual>`` and a ``<collision>`` per part and an ``<inertial>`` of ``mass`` kg.
+
+    ``visuals``, if given, are the ``<visual>`` elements instead (the object's
+    surface, where pieces that meet inside it would show their shared faces).
 
     Returns
     -------
@@ -192,9 +195,13 @@ def write_urdf(path: pathlib.Path, name: str, parts: Sequence[UrdfPart], mass: f
              '      <inertia ixx="{}" ixy="{}" ixz="{}" iyy="{}" iyz="{}" izz="{}"/>'.format(
                  *(_num(inertia[i, j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))),
              '    </inertial>']
-    for part in parts:
+    if visuals is None:
+        elements = [(p, ("visual", "collision")) for p in parts]
+    else:
+        elements = [(p, ("visual",)) for p in visuals] + [(p, ("collision",)) for p in parts]
+    for part, tags in elements:
         origin = (f'<origin xyz="{_vec(part.origin[:3, 3])}" rpy="{_vec(_rpy(part.origin[:3, :3]))}"/>')
-        for tag in ("visual", "collision"):
+        for tag in tags:
             lines += [f'    <{tag} name="{part.name}">', f"      {origin}",
                       f"      <geometry>{part.geometry}</geometry>"]
             if tag == "visual":
@@ -909,14 +916,18 @@ def mug_loop() -> LoopTruth:
 
 SYNTH_MUG_MASS = (0.25, 0.40)   # kg, a ceramic mug; scene-synthesizer's own <inertial> is not a mass
 HANDLE_SINK = 0.004             # m the handle's end sections are moved into the mug's body (-x)
+SYNTH_MUG_WIDTH = (0.045, 0.058)   # m, scene-synthesizer's width (its body bulges up to 1.3 times wider): a Panda opens 0.08 m
 
 
 def synth_mug(folder, seed: int = 0) -> LoopTruth:
     """Write scene-synthesizer's procedural mug (``MugAsset``) with its handle as convex pieces; its ground truth.
 
-    Its width, height and handle width and depth are drawn within ±20 % of
-    scene-synthesizer's defaults (0.1, 0.12; 0.015, 0.04 m), the handle's
-    height in [0.55, 0.7] of the mug's (its default 0.67).
+    Its width is drawn in :data:`SYNTH_MUG_WIDTH` (scene-synthesizer's
+    default, 0.1 m, is wider than a Panda hand opens: its grasps would all be
+    on the thin handle, which the antipodal sampler seldom hits), its height
+    in [0.08, 0.11] m, the handle's width and depth within ±20 % of
+    scene-synthesizer's defaults (0.015, 0.04 m) and its height in
+    [0.55, 0.7] of the mug's (its default 0.67).
     The body is its convex hull (a closed cup: a hook goes through the
     handle, not into the mug). The handle is a tube swept through
     ``handle_num_sections_height + 1`` cross-sections; each pair of
@@ -937,22 +948,23 @@ def synth_mug(folder, seed: int = 0) -> LoopTruth:
     import scene_synthesizer.procedural_assets as pa
 
     rng = _rng(seed, "synth_mug")
-    dims = {k: float(v * rng.uniform(0.8, 1.2)) for k, v in (("width", 0.1), ("height", 0.12),
-                                                           ("handle_width", 0.015), ("handle_depth", 0.04))}
+    dims = {"width": float(rng.uniform(*SYNTH_MUG_WIDTH)), "height": float(rng.uniform(0.08, 0.11)),
+            **{k: float(v * rng.uniform(0.8, 1.2)) for k, v in (("handle_width", 0.015), ("handle_depth", 0.04))}}
     # drawn apart from the height, a handle can reach below the mug's bottom
     dims["handle_height"] = float(dims["height"] * rng.uniform(0.55, 0.7))
     mass = float(rng.uniform(*SYNTH_MUG_MASS))
     mug = pa.MugAsset(**dims)
     scene = mug.as_trimesh_scene()
-    meshes = {}
+    meshes, handle_key = {}, None
     for node in scene.graph.nodes_geometry:
         t, geometry = scene.graph[node]
         meshes[geometry.split("/")[-1]] = (np.asarray(scene.geometry[geometry].vertices) @ t[:3, :3].T + t[:3, 3])
+        handle_key = geometry if geometry.endswith("handle") else handle_key
     body, handle = meshes.get("geometry_0"), meshes.get("handle")
     ring_size = 8   # MugAsset's handle_num_segments_cross_section default
     if body is None or handle is None or len(handle) % ring_size:
         raise AssetError(f"scene-synthesizer's MugAsset is not a body and a handle of {ring_size}-vertex sections")
-    sections = handle.reshape(-1, ring_size, 3)
+    sections = handle.reshape(-1, ring_size, 3).copy()
     # the handle's ends only touch the body's outer wall (off its mid-plane they miss it): sink them in
     sections[[0, -1]] -= [HANDLE_SINK, 0.0, 0.0]
     out = _out(folder, f"synth_mug_s{int(seed)}")
@@ -961,7 +973,11 @@ def synth_mug(folder, seed: int = 0) -> LoopTruth:
     parts = [mesh_part("body", body + [0.0, 0.0, lift], out, where)]
     parts += [mesh_part(f"handle_{k:02d}", np.concatenate(sections[k:k + 2]) + [0.0, 0.0, lift], out, where)
               for k in range(len(sections) - 1)]
-    urdf = write_urdf(out / "mug.urdf", f"synth_mug_s{int(seed)}", parts, mass, (0.85, 0.85, 0.8, 1.0))
+    # the surface: the body's hull and the handle's own tube (the pieces' shared faces are inside the handle)
+    tube = trimesh.Trimesh(handle + [0.0, 0.0, lift], scene.geometry[handle_key].faces)
+    write_obj(out / "handle.obj", tube, f"{where}: the handle's surface (m)")
+    visuals = [parts[0], UrdfPart("handle", '<mesh filename="handle.obj"/>', np.eye(4), tube)]
+    urdf = write_urdf(out / "mug.urdf", f"synth_mug_s{int(seed)}", parts, mass, (0.85, 0.85, 0.8, 1.0), visuals)
     half = 0.25 * float(np.ptp(handle[:, 1]))
     return measured_loop(urdf, "synth_mug", seed, 1, (-half, 0.0, half), (0.0, 0.0, 0.5 * dims["height"]))
 
