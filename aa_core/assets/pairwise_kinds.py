@@ -916,7 +916,8 @@ def mug_loop() -> LoopTruth:
 
 SYNTH_MUG_MASS = (0.25, 0.40)   # kg, a ceramic mug; scene-synthesizer's own <inertial> is not a mass
 HANDLE_SINK = 0.004             # m the handle's end sections are moved into the mug's body (-x)
-SYNTH_MUG_WIDTH = (0.045, 0.058)   # m, scene-synthesizer's width (its body bulges up to 1.3 times wider): a Panda opens 0.08 m
+# m, scene-synthesizer's width parameter (its body bulges up to 1.3 times wider): a Panda hand opens 0.08 m
+SYNTH_MUG_WIDTH = (0.045, 0.058)
 
 
 def synth_mug(folder, seed: int = 0) -> LoopTruth:

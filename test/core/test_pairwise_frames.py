@@ -338,6 +338,33 @@ def test_a_ring_is_a_loop_with_its_centre_and_inscribed_radius():
     assert abs(lp.thickness - 2 * minor) < 1e-3 and lp.score > 0.9
 
 
+def test_the_annotation_chooses_the_loop_on_its_hook_able_part():
+    """Of two rings side by side, the one whose surface the grounding labels as a hook-able part is the loop
+    hanging uses; an annotation on neither loop's part, or none at all, leaves every loop."""
+    from aa_core.grounding.anchoring import AnchorLabels
+    from aa_core.skills.hanging.generation import named_loops
+
+    shift = np.eye(4)
+    shift[0, 3] = 0.1
+    asset = _asset(_ring() + _moved(_ring(), shift))
+    loops = loop_frames(asset)
+    assert len(loops) == 2
+    points = np.asarray(asset.surface.vertices)
+    on_first = np.where(points[:, 0] < 0.05, 0, -1)
+
+    def labelled(labels):
+        return AnchorLabels(("handle_0",), ("hook-able loop",), points=points, labels=labels)
+
+    kept = named_loops(loops, labelled(on_first))
+    assert len(kept) == 1 and np.linalg.norm(kept[0].point) < 1e-3
+    kept = named_loops(loops, labelled(-1 - on_first))
+    assert len(kept) == 1 and abs(kept[0].point[0] - 0.1) < 1e-3
+    elsewhere = np.column_stack([points[:, 0] + 0.5, points[:, 1:]])
+    assert named_loops(loops, AnchorLabels(("handle_0",), ("hook-able loop",), points=elsewhere,
+                                           labels=np.zeros(len(points), dtype=np.int64))) == loops
+    assert named_loops(loops, None) == loops
+
+
 def test_the_mug_handle_is_a_loop(mug):
     loops = loop_frames(mug)
     assert len(loops) == 1

@@ -89,7 +89,9 @@ def turns(a: InsertionFrame, b: InsertionFrame, rolls: int) -> np.ndarray:
 
 
 def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pair: Pair,
-                       logger: logging.Logger) -> List[Candidate]:
+                       logger: logging.Logger, anchors=None) -> List[Candidate]:
+    """The candidates (module docstring); ``anchors`` are not used: no part of the annotation names a peg's
+    tip or an opening's receiving side yet."""
     gen, partner = view.generation, pair.partner
     pairs = frame_pairs(asset, partner)
     if not pair.grasps:

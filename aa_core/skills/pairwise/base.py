@@ -39,7 +39,7 @@ class PairwiseSkill(Skill):
     # a trial is ~600 steps; 64 candidates are well under a minute on one core
     optimize_batch = 256
 
-    # ``generate(asset, view, budget, seed, pair, logger)`` of the skill's candidates, and "module:function" of
+    # ``generate(asset, view, budget, seed, pair, logger, anchors)`` of the skill's candidates, and "module:function" of
     # its verdict on a trial (imported when validating: it needs PyBullet's world)
     generator: Callable[..., List[Candidate]]
     judge: str = ""
@@ -49,9 +49,10 @@ class PairwiseSkill(Skill):
 
     def generate(self, asset: Asset, emb: PairView, budget: int, seed: int, anchors: Optional[AnchorLabels],
                  logger: logging.Logger, pair: Optional[Pair] = None) -> List[Candidate]:
-        """The skill's candidates on the frames found in ``asset`` and ``pair.partner`` (``anchors`` unused)."""
+        """The skill's candidates on the frames found in ``asset`` and ``pair.partner``; ``anchors`` (the
+        grounding's parts for this skill) may choose among the asset's frames."""
         require_partner(self.name, pair and pair.partner)
-        return type(self).generator(asset, emb, budget, seed, pair, logger)
+        return type(self).generator(asset, emb, budget, seed, pair, logger, anchors)
 
     def validate(self, world, candidates: Sequence[Candidate], validator: str, emb: PairView) -> List[Candidate]:
         from aa_core.skills.pairwise.validation import validate_pairs

@@ -356,7 +356,8 @@ class EpisodeRunner(GraspEpisodeRunner):
         return t
 
     def resting_faces(self, asset: Asset, grasp: np.ndarray) -> List[int]:
-        """Indices into the object's resting faces from which the hand can take it by ``grasp`` (ee_link pose, object frame)."""
+        """Indices into the object's resting faces from which the hand can take it by ``grasp`` (ee_link pose in
+        the object's frame)."""
         return takeable_faces(self._hull(asset), self._faces(asset), grasp, self._hand_points, self.approach_axis,
                               self.tcp, self.ex.pregrasp_distance, TABLE_CLEARANCE)
 
