@@ -59,8 +59,10 @@ IK_STALL_GAIN = 0.99
 # Random restarts tried after the first start fails.
 IK_RESTARTS = 8
 # rad or m a locked finger value may stand outside its limit (an optimizer's
-# clip, a YAML round trip); it is clipped onto the limit.
-FINGER_LIMIT_TOL = 1e-6
+# clip, a YAML round trip, a finger measured in PyBullet, whose joint limits
+# give by a few micrometres: 0.0400036 m seen on the Panda's 0.04 m); it is
+# clipped onto the limit.
+FINGER_LIMIT_TOL = 1e-4
 
 
 @dataclass(frozen=True)

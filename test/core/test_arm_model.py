@@ -363,3 +363,11 @@ def test_spec_is_normalised_and_frozen():
     assert isinstance(spec.home, tuple)
     with pytest.raises(dataclasses.FrozenInstanceError):
         spec.ee_link = "panda_link7"
+
+
+def test_fingers_measured_a_hair_past_their_limit_are_clipped_and_a_wrong_value_is_refused(arm):
+    """PyBullet's finger joints pass their limit by micrometres; a millimetre past it is a wrong value."""
+    held = arm.with_fingers([0.0400036, 0.0400036])
+    assert np.allclose(held.finger_positions, 0.04)
+    with pytest.raises(ConfigError):
+        arm.with_fingers([0.041, 0.041])
