@@ -71,7 +71,7 @@ def moved(c, view, turn=np.eye(3), shift=(0.0, 0.0, 0.0)):
                                    tr.retreat_distance, view.gripper.approach_axis, tr.time_step))
 
 
-def test_holding_grasps_come_clear_and_takeable_first_and_only_free_of_the_passive(peg3):
+def test_holding_grasps_are_ranked_by_the_predicates_in_turn_and_only_free_of_the_passive(peg3):
     grasps = peg3[3]
     ids = [g.candidate_id for g in grasps]
     clear, takeable, blocked = set(ids[0::2]), set(ids[0::3]), set(ids[0::5])
@@ -81,13 +81,23 @@ def test_holding_grasps_come_clear_and_takeable_first_and_only_free_of_the_passi
         asked.append(g.candidate_id)
         return g.candidate_id not in blocked
 
-    out = holding_grasps(grasps, 8, lambda g: g.candidate_id in clear, lambda g: g.candidate_id in takeable, free)
+    def is_clear(g):
+        return g.candidate_id in clear
+
+    def is_takeable(g):
+        return g.candidate_id in takeable
+
+    out = holding_grasps(grasps, 8, (is_clear, is_takeable), free)
     got = [g.candidate_id for g in out]
     assert len(got) == 8 and not blocked & set(got)
     classes = [(i not in clear) * 2 + (i not in takeable) for i in got]
     assert classes == sorted(classes) and classes[0] == 0
     # free is asked lazily: no more grasps than it took to find eight
     assert len(asked) == 8 + len(blocked & set(asked))
+    # the first predicate ranks before the second
+    turned = [(i not in takeable) * 2 + (i not in clear)
+              for i in (g.candidate_id for g in holding_grasps(grasps, 8, (is_takeable, is_clear), free))]
+    assert turned == sorted(turned) and turned[0] == 0
     # without predicates: the best grasp of each approach direction before any second one
     plain = holding_grasps(grasps, 3)
     directions = {tuple(np.round(g.diversity.approach_direction, 1)) for g in grasps}

@@ -10,9 +10,10 @@ within ±40° about the support; the loop's centre starts ``pre_distance`` in
 front of the tip on the support's axis, slides along it to the rest point,
 and is lowered by ``lower`` (at most 0.8 of the gap between loop and support)
 before the release. Each pose is held by up to ``grasps`` of the object's
-retained grasps whose hand stays off the support along the path, those the
-arm can take the object by from a table and whose fingers are away from the
-loop first (:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
+retained grasps whose hand stays off the support along the path: first
+those the arm can take the object by from a table, and among them those
+whose fingers are away from the loop (the hand check decides; this only
+orders) (:func:`~aa_core.skills.pairwise.candidates.holding_grasps`).
 
 In the candidate (:mod:`aa_core.skills.pairwise.candidates`) the passive axis is
 the way the loop moves on: from the tip towards the root (``-u_sup``).
@@ -103,7 +104,7 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
     offsets = np.linspace(-SPREAD, SPREAD, gen.rolls) if gen.rolls > 1 else np.zeros(1)
     poses = []
     for a, b in pairs:
-        # the support goes through the loop: grasps whose centre is well away from the loop come first
+        # the support goes through the loop: grasps whose centre is well away from the loop are likelier free
         def clear(g, a=a):
             return float(np.linalg.norm(grasp_centre(g, tcp) - np.asarray(a.point))) >= a.radius + FINGER_KEEP_OUT
 
@@ -120,7 +121,7 @@ def generate_hanging(asset: Asset, view: PairView, budget: int, seed: int, pair:
                     return hands.hand_clear(partner, matrix_of(g.params.ee_poses[0]), g.params.widths[0], path,
                                             gen.collision_checks)
 
-                grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable, free)
+                grasps = holding_grasps(pair.grasps, gen.grasps, (takeable, clear), free)
                 poses.append([(a, b, u_loop, float(turn), rot, g) for g in grasps])
     out = [_candidate(asset, partner, view, *args, k) for k, args in enumerate(interleaved(poses, budget, seed))]
     logger.info("hanging: %d candidates on %d (loop, support) pairs", len(out), len(pairs))

@@ -9,9 +9,9 @@ cross-section matching the hole's (each turn of a polygon's symmetry, or
 ``p_pre = p_pas − δ_pre u_pas`` and goes to ``p_pas + d u_pas``, ``d`` being
 ``depth_fraction`` of ``min(ℓ_pas, ℓ_act)``. Each such pose is held by up to
 ``grasps`` of the object's retained grasps (from its grasp bank) whose hand
-stays off the hole block along the path, those the arm can take the object by
-from a table and whose fingers stay behind the inserted length first
-(:func:`~aa_core.skills.pairwise.candidates.holding_grasps`). A pose whose
+stays off the hole block along the path: first those whose fingers stay
+behind the inserted length, and among them those the arm can take the object
+by from a table (:func:`~aa_core.skills.pairwise.candidates.holding_grasps`). A pose whose
 start would put the object under the floor the partner stands on (the far
 entry of a through hole, the foot of a peg) is left out.
 
@@ -126,7 +126,7 @@ def generate_insertion(asset: Asset, view: PairView, budget: int, seed: int, pai
                 return hands.hand_clear(partner, matrix_of(g.params.ee_poses[0]), g.params.widths[0], path,
                                         gen.collision_checks)
 
-            grasps = holding_grasps(pair.grasps, gen.grasps, clear, takeable, free)
+            grasps = holding_grasps(pair.grasps, gen.grasps, (clear, takeable), free)
             poses.append([(a, b, over, float(turn), depth, final, g) for g in grasps])
     out = [_candidate(asset, partner, view, *args, k) for k, args in enumerate(interleaved(poses, budget, seed))]
     logger.info("insertion: %d candidates on %d (peg, hole) pairs, %d poses entering from under the floor left out",

@@ -69,23 +69,23 @@ def grasp_centre(g: Candidate, tcp_offset) -> np.ndarray:
     return t[:3, :3] @ np.asarray(tcp_offset, float) + t[:3, 3]
 
 
-def holding_grasps(grasps: Sequence[Candidate], count: int, clear=None, takeable=None, free=None) -> List[Candidate]:
+def holding_grasps(grasps: Sequence[Candidate], count: int, prefer: Sequence[Callable[[Candidate], bool]] = (),
+                   free=None) -> List[Candidate]:
     """At most ``count`` of the active object's retained grasps to hold one pose by, spread over approach directions.
 
-    Grasps come best first. ``clear`` (a predicate) marks the grasps whose hand
-    keeps out of the passive object's way (the fingers above the part that goes
-    in), ``takeable`` those a robot can take the object by from a table
-    (:func:`table_takeable`). Grasps that are both come first, then the clear
-    ones (they pass the trial but not every one can be executed), then the
-    takeable ones, then the rest. Taking them in turn from each approach
+    Grasps come best first. ``prefer`` are predicates, most important first,
+    that rank them (grasps passing the first come before those that fail it,
+    then by the second, ...): whether the hand keeps out of the passive
+    object's way (the fingers behind the part that goes in, away from the
+    loop) and whether a robot can take the object by it from a table
+    (:func:`table_takeable`). Taking them in turn from each approach
     direction keeps a pair's candidates from all holding the object the same way.
     ``free`` (a predicate asked in that order until ``count`` grasps pass it)
     keeps only the grasps whose hand stays off the passive object along the
     pose's path (the optimizer's ``hand_collision`` check): a pose no grasp
     is free for gets none.
     """
-    tests = [t for t in (clear, takeable) if t is not None]
-    rank = {g.candidate_id: sum((not t(g)) << (len(tests) - 1 - i) for i, t in enumerate(tests)) for g in grasps}
+    rank = {g.candidate_id: tuple(not t(g) for t in prefer) for g in grasps}
     by_direction: Dict[Tuple, List[Candidate]] = {}
     for g in sorted(grasps, key=lambda g: rank[g.candidate_id]):
         key = tuple(np.round(np.asarray(g.diversity.approach_direction, float), 1))
