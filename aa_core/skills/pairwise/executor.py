@@ -25,8 +25,10 @@ a mug) and the passive partner its bank's poses are in (a hole block, a hook):
    at the drawn place and yaw and settled; before a candidate that needs
    another face, and after every executed attempt, it is reset there, as a
    person or a reset routine would between trials (there is no regrasping:
-   the object is presented so that its holding grasp can take it, and a
-   candidate no face serves is skipped).
+   the object is presented so that its holding grasp can take it). A
+   candidate no face serves is cut before the fallback starts, as the
+   grasp executor cuts grasps whose hand would be in the table: it is not
+   counted among the ``max_candidates`` considered.
 3. **Motions**, all planned before the arm moves: goal-set IK for the pick
    grasp and its half-turn about the approach axis (the same grasp of a
    parallel jaw, kept through the whole motion), the straight approach and
@@ -57,7 +59,7 @@ a mug) and the passive partner its bank's poses are in (a hole block, a hook):
    own judge (:func:`~aa_core.skills.insertion.validation.judge_insertion`,
    :func:`~aa_core.skills.hanging.validation.judge_hanging`) decides: Exec
    uses the criteria the bank was validated by.
-6. **Fallback.** An infeasible candidate (no face, IK, planning) is skipped
+6. **Fallback.** An infeasible candidate (IK, planning) is skipped
    without moving; after a failed execution the hand opens, withdraws and
    the arm goes home, the object is reset, and the next ranked candidate is
    tried, up to ``max_attempts`` executed and ``max_candidates`` considered.
@@ -436,7 +438,11 @@ class EpisodeRunner(GraspEpisodeRunner):
                 object_poses.append(Pose(tuple(map(float, pos)), tuple(map(float, quat))))
 
         pending = [c for c in candidates if c.candidate_id not in frozenset(dropped)]
-        faces = {c.candidate_id: self.face_for(asset, c, scene) for c in pending[:ex.max_candidates]}
+        # the table cut, before anything counts as considered (as the grasp executor cuts hands in the table):
+        # a candidate whose holding grasp no resting face leaves open is not looked at
+        faces = {c.candidate_id: self.face_for(asset, c, scene) for c in pending}
+        table_cut = sum(k < 0 for k in faces.values())
+        pending = [c for c in pending if faces[c.candidate_id] >= 0]
 
         def put(k: int) -> bool:
             """The object on face ``k`` at the drawn place, settled; False if it fell off the table."""
@@ -445,8 +451,8 @@ class EpisodeRunner(GraspEpisodeRunner):
             w.step(ex.settle_steps, recorder)
             return w.object_pose()[0][2] >= OFF_TABLE_Z
 
-        # the scene as it starts: the object on the face the first candidate that can take it needs
-        face = next((k for k in faces.values() if k >= 0), 0)
+        # the scene as it starts: the object on the face the first candidate needs
+        face = faces[pending[0].candidate_id] if pending else 0
         settled = put(face)
         first_pose = w.object_pose()
         log: List[RolloutAttempt] = []
@@ -456,11 +462,7 @@ class EpisodeRunner(GraspEpisodeRunner):
         while settled and pending and attempts < ex.max_attempts and considered < ex.max_candidates:
             c = pending.pop(0)
             considered += 1
-            k = faces.get(c.candidate_id, -1)
-            if k < 0:
-                log.append(RolloutAttempt(c.candidate_id, c.anchor_id, "ik_infeasible",
-                                          "no resting face of the object lets the hand take it by its grasp"))
-                continue
+            k = faces[c.candidate_id]
             if k != face or disturbed:
                 # reset between trials: the object back at its place, on the face this candidate takes it from
                 face, disturbed = k, False
@@ -485,7 +487,8 @@ class EpisodeRunner(GraspEpisodeRunner):
                 self._go_home(asset, seed, recorder)
         if not success and not message:
             if attempts == 0:
-                message = f"no feasible candidate among {considered} considered"
+                message = (f"no feasible candidate among {considered} considered ({table_cut} more hold the object "
+                           "by a grasp no resting face of it lets the hand take)")
             else:
                 message = f"{attempts} executed candidate(s) failed: {[a for a in log if a.executed][-1].detail}"
         base = dict(asset_id=asset.asset_id, asset_uri=asset.uri, asset_name=asset.name, skill=self.SKILL,
