@@ -87,6 +87,18 @@ def test_the_generators_know_which_grasps_the_arm_can_take_from_the_table(hanger
     assert any(hanger.resting_faces(ring, grasp_in_object(c)) for c in hanging_bank)
 
 
+def test_candidates_no_resting_face_serves_are_cut_before_the_fallback_counts(hanger, ring_hook, hanging_bank):
+    ring, hook = ring_hook
+    blocked = [c for c in hanging_bank if not hanger.resting_faces(ring, grasp_in_object(c))]
+    takeable = [c for c in hanging_bank if hanger.resting_faces(ring, grasp_in_object(c))]
+    assert blocked and takeable
+    r = hanger.run(ring, blocked + takeable[:1], "bank", 0, 0, partner=hook)
+    assert r.considered == 1 and [a.candidate_id for a in r.attempt_log] == [takeable[0].candidate_id]
+    r = hanger.run(ring, blocked, "bank", 0, 0, partner=hook)
+    assert (r.considered, r.attempts, r.success) == (0, 0, False)
+    assert f"{len(blocked)} more hold the object by a grasp no resting face" in r.message
+
+
 def _in_passive(runner, active, partner, r, pose):
     """(4, 4) a recorded world pose of the active object in the passive frame of ``r``'s scene."""
     scene = runner.draw_pair_scene(active, partner, r.seed)
