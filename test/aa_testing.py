@@ -139,11 +139,23 @@ def run_stages(skill, emb, asset, anchors, budget: int, validate: int, log):
     return run(skill, emb, asset, anchors, budget, validate, 0, log)
 
 
+_RETAINED: dict = {}
+
+
 def retained_grasps(asset, budget: int = 300, keep: int = 200, log=None):
-    """The grasp skill's validated candidates on ``asset``, best first (:func:`aa_core.skills.pairwise.inprocess.retained_grasps`)."""
+    """The grasp skill's validated candidates on ``asset``, best first (:func:`aa_core.skills.pairwise.inprocess.retained_grasps`).
+
+    Computed once per (asset, budget) in a test session, ``keep`` taken from
+    the whole ranked list: the stages are deterministic and an asset's id is
+    its content's, so tests holding the same peg or ring share one grasp bank
+    (each costs a few hundred trials).
+    """
     from aa_core.skills.pairwise.inprocess import retained_grasps as run
 
-    return run(asset, skill_view("grasp"), budget, keep, log)
+    key = (asset.asset_id, budget)
+    if key not in _RETAINED:
+        _RETAINED[key] = run(asset, skill_view("grasp"), budget, budget, log)
+    return list(_RETAINED[key][:keep])
 
 
 def run_pair_stages(skill, active, partner, grasps, budget: int, validate: int, seed: int = 0, log=None):
