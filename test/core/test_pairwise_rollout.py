@@ -61,7 +61,7 @@ def hanger():
 @pytest.fixture(scope="module")
 def insertion_bank(peg_hole):
     peg, hole = peg_hole
-    bank = _bank(get("insertion"), peg, hole, retained_grasps(peg, budget=200, keep=40))
+    bank = _bank(get("insertion"), peg, hole, retained_grasps(peg, keep=40))
     assert len(bank) >= 4
     return bank
 
