@@ -939,7 +939,8 @@ def synth_mug(folder, seed: int = 0) -> LoopTruth:
     handle on +x in the x-z plane; the loop is measured from the written
     pieces (:func:`measured_loop`).
 
-    Files go to ``<folder>/synth_mug_s<seed>/mug.urdf`` with ``body.obj`` and ``handle_NN.obj``.
+    Files go to ``<folder>/synth_mug_s<seed>/mug.urdf`` with ``body.obj`` and ``handle_NN.obj`` (the
+    pieces) and ``handle.obj`` (the handle's surface, its ``<visual>``).
 
     Raises
     ------
