@@ -11,11 +11,14 @@ setup:
 demo: setup
 	$(VENV)/bin/aa annotate $(MUG) --skills grasp
 
+# the object-level tests on two cores, a file per worker (its module fixtures built once); then the graph tests,
+# one at a time: each starts node processes that want both cores. Both run whatever the first gives.
 test: setup
-	$(VENV)/bin/pytest -q test
+	@status=0; $(VENV)/bin/pytest -q -n 2 --dist loadfile test/core || status=$$?; \
+	  $(VENV)/bin/pytest -q test/graph || status=$$?; exit $$status
 
 test-core: setup
-	$(VENV)/bin/pytest -q test/core
+	$(VENV)/bin/pytest -q -n 2 --dist loadfile test/core
 
 clean:
 	rm -rf build annotations .pytest_cache

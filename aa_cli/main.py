@@ -5,6 +5,7 @@
     aa rollout BAG_OR_ASSET [--episodes N] [--seed S] [--baseline] [--workers W] [--json]
     aa up [--domain N] [--validators N] [--optimizers N] [--asset-root DIR]...
     aa bank BAG
+    aa scene LAYOUT [--seed S] [--out DIR] [--sealed]
     aa replay BAG
     aa export BAG --format {acronym,annotation,hdf5,moveit} --out DIR [--json]
 
@@ -257,6 +258,25 @@ def cmd_rollout(args) -> int:
     return 0 if result.success else 1
 
 
+def cmd_scene(args) -> int:
+    """Write a room-scale scene of navigation's suite and print its URDF's path."""
+    from aa_core.assets.scenes import LAYOUTS, room_scene, two_rooms
+    from aa_core.export.episodes import stdout_to_stderr
+
+    folder = pathlib.Path(args.out).expanduser().resolve()
+    with stdout_to_stderr():   # scene-synthesizer prints while it builds
+        if args.layout == "two_rooms":
+            truth = two_rooms(args.seed, folder, doorway=not args.sealed)
+        else:
+            truth = room_scene(args.layout, args.seed, folder, doorway=not args.sealed)
+    print(truth.urdf)
+    if not args.quiet:
+        rooms = ", ".join(truth.layouts)
+        print(f"{len(truth.objects)} objects, {len(truth.rooms)} room(s) ({rooms}); layouts: "
+              f"{', '.join(LAYOUTS)}, two_rooms", file=sys.stderr)
+    return 0
+
+
 def cmd_bank(args) -> int:
     from aa_ros.bag import read_messages
     from aa_ros import qos
@@ -397,6 +417,17 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--logs", action="store_true", help="keep node logs under OUT/logs")
     ro.add_argument("--asset-root", action="append", metavar="DIR", help=private_roots)
     ro.set_defaults(func=cmd_rollout)
+
+    from aa_core.assets.scenes import LAYOUTS
+
+    sc = sub.add_parser("scene", help="write a room-scale scene (a scene-synthesizer kitchen in a room) as a URDF")
+    sc.add_argument("layout", choices=list(LAYOUTS) + ["two_rooms"],
+                    help="a kitchen layout in a room with a doorway, or two_rooms: two kitchens sharing a wall")
+    sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--out", default="scenes", help="folder the scene is written under (default ./scenes)")
+    sc.add_argument("--sealed", action="store_true", help="no doorway (two_rooms: in the shared wall)")
+    sc.add_argument("--quiet", action="store_true", help="print the URDF's path only")
+    sc.set_defaults(func=cmd_scene)
 
     b = sub.add_parser("bank", help="summarise the banks in a bag")
     b.add_argument("bag")

@@ -50,7 +50,6 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from std_msgs.msg import String
 
-from aa_core.arm.composition import robot_urdf
 from aa_core.arm.description import robot_description
 from aa_core.assets.roots import ANY, AssetRoots, file_uri_path
 from aa_core import skills
@@ -58,7 +57,6 @@ from aa_core.errors import ConfigError
 from aa_core.assets.isolated import LoadLimits, load_untrusted
 from aa_core.banks.ranking import ranked_candidates
 from aa_core.rollout import metrics as rollout_metrics
-from aa_core.schema import Pose
 from aa_interfaces.action import CollectRollouts
 from aa_interfaces.msg import AssetAnnotation, CandidateBank, Rollout
 from aa_ros import params, qos
@@ -119,6 +117,7 @@ class _Plan:
     asset: object
     skill: str
     emb: object
+    robot: object             # the skill's RolloutRobot for emb
     bank_msgs: tuple          # CandidateBank messages used, as received / read
     banks: tuple              # the same as aa_core Banks
     candidates: tuple         # ranked, best first
@@ -308,9 +307,7 @@ class RolloutNode(AANode):
             raise ConfigError(f"skill {skill!r} has no full-robot executor, so its banks cannot be "
                               f"rolled out; skills with one: {', '.join(runnable) or 'none'}")
         emb = skills.get(skill).configure(emb_file)
-        if emb.arm is None or emb.execution is None:
-            raise ConfigError(f"embodiment {emb.name!r} has no arm: block ({emb.source}); "
-                              "it cannot run rollouts")
+        robot = skills.get(skill).rollout_robot(emb)
         if goal.bag_path:
             source, bank_msgs, annotation, others = self._banks_from_bag(goal.bag_path)
         else:
@@ -344,7 +341,7 @@ class RolloutNode(AANode):
                                [region_from_msg(r) for r in annotation.regions],
                                [keypoint_from_msg(k) for k in annotation.keypoints])
         names = complete_part_names(names, (c.anchor_id for c in candidates))
-        return _Plan(asset=asset, skill=skill, emb=emb, bank_msgs=tuple(chosen), banks=banks,
+        return _Plan(asset=asset, skill=skill, emb=emb, robot=robot, bank_msgs=tuple(chosen), banks=banks,
                      candidates=candidates, names=names, episodes=int(goal.episodes), seed=int(goal.seed),
                      baseline=baseline, partner=partner, note=note)
 
@@ -432,7 +429,7 @@ class RolloutNode(AANode):
         bag_path = new_bag_dir(self.cfg.output_dir, plan.asset.name, plan.seed, time.strftime("%Y%m%d-%H%M%S"))
         collection_id = bag_path.name
         pool = self._pool_for(plan.emb.name, plan.skill)
-        tracker = rollout_metrics.DropTracker(plan.emb.execution.drop_after)
+        tracker = rollout_metrics.DropTracker(plan.robot.drop_after)
         policies = ["bank"] + (["baseline"] if plan.baseline else [])
         total = plan.episodes * len(policies)
         done, errors = 0, []
@@ -441,8 +438,7 @@ class RolloutNode(AANode):
         self.get_logger().info(f"{plan.asset.name}: {plan.episodes} episodes x {', '.join(policies)}, "
                                f"{len(plan.candidates)} {plan.skill} candidates, bag {bag_path}")
         # the arm's URDF is the one the workers load, so a file that fails here fails them too
-        description = robot_description(robot_urdf(plan.emb.arm))
-        arm = plan.emb.arm
+        description = robot_description(plan.robot.urdf)
         playback = _Playback(PlaybackClock(), StaticFrames(), plan.asset.frame_id)
         # workers first: a pool that cannot start fails the goal before a bag exists
         pool.wait_ready(cancelled)
@@ -457,14 +453,14 @@ class RolloutNode(AANode):
                 bag.write(qos.BANK_TOPIC, m, offered_qos_profiles=qos.BANK_QOS)
             now = self.get_clock().now()
             base = transform(WORLD_FRAME, description.root_link,
-                             Pose(tuple(arm.base_position), tuple(arm.base_quat)), now.to_msg())
+                             plan.robot.root, now.to_msg())
             bag.write_many([(qos.ROBOT_DESCRIPTION_TOPIC, String(data=description.urdf), now),
                             (qos.TF_STATIC_TOPIC, playback.frames.add([base]), now)])
             for policy in policies:
                 t_policy = time.monotonic()
                 rollouts: List = []
                 successes = 0
-                candidates = plan.candidates if policy == "bank" else ()
+                candidates = plan.candidates   # a runner's baseline takes from them what it may (workers.py)
                 jobs = episode_jobs(policy, plan.episodes, plan.seed)
                 for res in pool.run(plan.asset, candidates, jobs, dropped=lambda: tracker.dropped,
                                     cancelled=cancelled, partner=plan.partner):
@@ -535,7 +531,7 @@ class RolloutNode(AANode):
         if not dropped:
             return
         note = (f"pruned by rollout collection {collection_id}: candidates that failed "
-                f"{plan.emb.execution.drop_after} executions without a success were removed")
+                f"{plan.robot.drop_after} executions without a success were removed")
         stamp = clock.after(self.get_clock().now().nanoseconds)
         for b in plan.banks:
             pruned = prune_bank(b, dropped, note)

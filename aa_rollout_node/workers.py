@@ -165,8 +165,10 @@ def _worker_main(index: int, embodiment: str, skill: str, config_dir: str, overr
                 asset, candidates, partner = collections[key]
                 # a pairwise skill's runner also gets the passive object its candidates' poses are in
                 extra = {} if partner is None else {"partner": partner}
-                rollout = runner.run(asset, candidates if job.policy == "bank" else [], job.policy,
-                                     job.episode, job.seed, dropped=frozenset(dropped), **extra)
+                # the baseline gets the bank too: a runner says what its baseline may take from it (the
+                # navigation baseline its targets, to give both policies the same tasks; others nothing)
+                rollout = runner.run(asset, candidates, job.policy, job.episode, job.seed, dropped=frozenset(dropped),
+                                     **extra)
             except AnnotateError as exc:
                 error = str(exc)
             except Exception as exc:  # a bug in the episode

@@ -290,7 +290,8 @@ class ArmEpisodeRunner(abc.ABC):
                            wall_time=time.perf_counter() - t0, physics_steps=w.steps, **base, **record())
 
         rng = np.random.default_rng([int(seed), 0xBA5E])
-        pending = [c for c in candidates if c.candidate_id not in frozenset(dropped)]
+        # the baseline samples its own (retrieve) and sees nothing of the bank
+        pending = [c for c in candidates if c.candidate_id not in frozenset(dropped) and policy == "bank"]
         rounds = 0
 
         def retrieve(pose):

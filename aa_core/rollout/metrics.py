@@ -152,6 +152,8 @@ def vqa_pairs(rollout: Rollout, part_names: Dict[str, str], joints: Sequence[Joi
     """
     if rollout.part_joint:
         return articulation_vqa(rollout, joints)
+    if rollout.skill == "navigation":
+        return navigation_vqa(rollout, part_names)
     rid = f"{rollout.asset_id}/{rollout.policy}/{rollout.episode}"
     out = [{"rollout": rid, "question_type": "object",
             "question": "Which object is the robot asked to pick up?", "answer": rollout.asset_name}]
@@ -164,5 +166,26 @@ def vqa_pairs(rollout: Rollout, part_names: Dict[str, str], joints: Sequence[Joi
                     "answer": rollout.approach_side})
     out.append({"rollout": rid, "question_type": "success",
                 "question": f"Did the robot succeed in lifting the {rollout.asset_name}?",
+                "answer": "yes" if rollout.success else "no"})
+    return out
+
+
+def navigation_vqa(rollout: Rollout, part_names: Dict[str, str]) -> List[dict]:
+    """A navigation rollout's pairs: what the robot drives to, where it stops, which side it faces, did it reach."""
+    rid = f"{rollout.asset_id}/{rollout.policy}/{rollout.episode}"
+    target = next((a.anchor_id for a in rollout.attempt_log), rollout.anchor_id)
+    name = part_names.get(target, target.rsplit("/", 1)[-1]) if target else "unknown"
+    out = [{"rollout": rid, "question_type": "object",
+            "question": f"Which object of the {rollout.asset_name} does the robot drive to?", "answer": name}]
+    if rollout.candidate_id:
+        x, y = rollout.grasp_pose.position[:2]
+        out.append({"rollout": rid, "question_type": "target_point",
+                    "question": f"Where in the map frame does the robot reach for the {name}?",
+                    "answer": f"x {x:.2f} m, y {y:.2f} m, {rollout.grasp_pose.position[2]:.2f} m up"})
+        out.append({"rollout": rid, "question_type": "approach_side",
+                    "question": f"Where is the {name} seen from the robot's base when it stops?",
+                    "answer": rollout.approach_side})
+    out.append({"rollout": rid, "question_type": "success",
+                "question": f"Did the robot drive to the {name} and reach it without touching anything else?",
                 "answer": "yes" if rollout.success else "no"})
     return out

@@ -70,6 +70,20 @@ class Pair:
     partner_anchors: Optional[AnchorLabels] = None
 
 
+@dataclass(frozen=True)
+class RolloutRobot:
+    """What the rollout node needs of the robot a skill's executor runs, for the collection and its playback.
+
+    ``urdf``: path or uri of the URDF the workers load (the bag's /robot_description); ``root``: world
+    pose of its root link during episodes (/tf_static); ``drop_after``: executions without a success after
+    which a candidate is dropped from the bank.
+    """
+
+    urdf: str
+    root: Pose
+    drop_after: int
+
+
 def finite_metric(c: Candidate, name: str) -> float:
     """A validation metric of ``c``, 0 when it is missing or not finite (for rank scores)."""
     x = c.validation.metric(name, 0.0)
@@ -192,6 +206,23 @@ class Skill(abc.ABC):
                 symmetry: Optional[SymmetryAxis], partner: Optional[Asset] = None) -> List[Candidate]:
         """New candidates derived from validated ones (they are optimized and validated again)."""
         return []
+
+    def rollout_robot(self, emb: Any) -> RolloutRobot:
+        """The robot the executor runs for ``emb``: by default the embodiment's arm on its fixed base.
+
+        Raises
+        ------
+        ConfigError
+            The embodiment cannot run this skill's rollouts.
+        """
+        from aa_core.arm.composition import robot_urdf
+        from aa_core.errors import ConfigError
+
+        if emb.arm is None or emb.execution is None:
+            raise ConfigError(f"embodiment {emb.name!r} has no arm: block ({emb.source}); it cannot run rollouts")
+        return RolloutRobot(urdf=robot_urdf(emb.arm), root=Pose(tuple(emb.arm.base_position),
+                                                                tuple(emb.arm.base_quat)),
+                            drop_after=emb.execution.drop_after)
 
     # -- ranking --------------------------------------------------------------
 

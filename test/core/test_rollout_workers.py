@@ -71,11 +71,11 @@ def test_every_job_comes_back_once_and_dispatch_uses_the_current_dropped_set(mug
     assert not any(_alive(p) for p in pids), "close() left worker processes behind"
 
 
-def test_baseline_jobs_get_no_candidates(mug, candidates):
+def test_baseline_jobs_get_the_bank_too_and_the_runner_decides_what_its_baseline_uses(mug, candidates):
     with _pool(workers=1) as pool:
         base, bank = list(pool.run(mug, candidates, [EpisodeJob("baseline", 0, 0), EpisodeJob("bank", 0, 0)]))
     assert base.ok and base.rollout.policy == "baseline"
-    assert dict(base.rollout.randomization)["candidates_given"] == 0
+    assert dict(base.rollout.randomization)["candidates_given"] == len(candidates)
     assert dict(bank.rollout.randomization)["candidates_given"] == len(candidates)
 
 

@@ -551,3 +551,29 @@ def test_a_kitchen_room_annotates_for_the_fetch_and_its_poses_drive_again(graph,
             assert not again.collided and again.clearance_ok, c.candidate_id
     finally:
         world.close()
+
+    # the bag's banks rolled out: the Fetch drives to their poses (dynamics) and reaches their targets
+    from aa_interfaces.action import CollectRollouts
+    from aa_ros.conversions import rollout_from_msg
+    from aa_testing import ActionClient
+
+    client = ActionClient(ros, CollectRollouts, "/aa/collect_rollouts")
+    try:
+        assert client.wait_for_server(timeout_sec=60), "no /aa/collect_rollouts server"
+        handle = wait_future(client.send_goal_async(CollectRollouts.Goal(
+            bag_path=r.bag_path, skill="navigation", embodiment="fetch", episodes=2, seed=0, baseline=True)), 60)
+        assert handle.accepted
+        answer = wait_future(handle.get_result_async(), 600).result
+    finally:
+        client.destroy()
+    assert answer.success, answer.message
+    metrics = {m.name: m.value for m in answer.metrics}
+    assert metrics["episodes"] == 2 and metrics["successes"] >= 1, answer.message
+    rolled = {}
+    for topic, _, _, msg in read_messages(pathlib.Path(answer.bag_path)):
+        rolled.setdefault(topic, []).append(msg)
+    episodes = [rollout_from_msg(m) for m in rolled[topic_name(qos.ROLLOUT_TOPIC)]]
+    assert sorted(e.policy for e in episodes) == ["bank", "bank", "baseline", "baseline"]
+    assert all(e.skill == "navigation" and e.joint_names[:3] == ("root_x_axis_joint", "root_y_axis_joint",
+                                                                 "root_z_rotation_joint") for e in episodes)
+    assert "fetch" in rolled[topic_name(qos.ROBOT_DESCRIPTION_TOPIC)][0].data

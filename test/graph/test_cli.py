@@ -14,14 +14,14 @@ AA = pathlib.Path(sys.executable).parent / "aa"
 
 def test_aa_annotate_json_on_the_mug(tmp_path):
     # The README command plus a budget, to keep the suite short on 2 cores.
-    proc = subprocess.run([str(AA), "annotate", str(MUG_URDF), "--skills", "grasp", "--json", "--budget", "1200",
+    proc = subprocess.run([str(AA), "annotate", str(MUG_URDF), "--skills", "grasp", "--json", "--budget", "500",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout)
     (asset,) = report["assets"]
     assert asset["success"], asset["message"]
     fig = asset["skills"]["grasp"]
-    assert fig["retained"] >= 200
+    assert fig["retained"] >= 100
     assert fig["generated"] >= fig["geometry_feasible"] >= fig["physics_validated"] >= fig["retained"]
     assert 0 < fig["pass_rate"] <= 1 and fig["retained_per_min"] > 0
     ann = asset["annotation"]

@@ -6,9 +6,12 @@ CLI's batch items) run without a graph against stand-in skills; the refusals, an
 whole peg-and-hole annotation run against the module's shared graph (``ros``).
 """
 import copy
+import json
 import logging
 import pathlib
 import random
+import subprocess
+import sys
 import threading
 import types
 
@@ -21,6 +24,7 @@ from aa_testing import DATA, MUG_URDF, skill_view, wait_future
 pytestmark = pytest.mark.graph
 SMALL = DATA / "cube_small.urdf"
 LOG = logging.getLogger("test_pairwise_request")
+AA = pathlib.Path(sys.executable).parent / "aa"
 
 
 # --------------------------------------------------------------------------- stand-ins
@@ -566,3 +570,27 @@ def test_a_peg_and_its_hole_annotate_over_dds_and_the_bag_resimulates(graph, ros
     again = simulate_pairs(REGISTRY["insertion"], skill_view("insertion"), load_asset(str(truth.peg_urdf)),
                            load_asset(str(truth.hole_urdf)), sample, "resim", LOG)
     assert np.mean([c.validation.passed for c in again]) >= 0.95, [c.validation.failure_reason for c in again]
+
+    # `aa rollout` on the bag: the rollout node finds the peg's annotation among the bag's two, loads the hole
+    # its banks name, and the arm inserts the peg
+    proc = subprocess.run([str(AA), "rollout", r.bag_path, "--domain", str(graph["domain"]), "--skill",
+                           "insertion", "--episodes", "2", "--seed", "0", "--json"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:] + proc.stdout[-3000:]
+    report = json.loads(proc.stdout)
+    assert report["success"], report["message"]
+    assert report["episodes"] == 2 and report["metrics"]["successes"] >= 1
+    rollouts = [m for topic, _, _, m in read_messages(pathlib.Path(report["bag_path"]))
+                if topic == topic_name(qos.ROLLOUT_TOPIC)]
+    assert len(rollouts) == 2
+    for m in rollouts:
+        assert m.skill == "insertion" and m.asset_name == "peg_round_s1"
+        names = {x.name for x in m.randomization}
+        assert {"passive_x", "passive_y", "passive_yaw", "object_x", "object_y"} <= names
+    # the pairwise executor has no baseline: asked for one, the collection runs the bank and says so
+    proc = subprocess.run([str(AA), "rollout", r.bag_path, "--domain", str(graph["domain"]), "--skill",
+                           "insertion", "--episodes", "1", "--seed", "7", "--baseline", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    report = json.loads(proc.stdout)
+    assert report["episodes"] == 1 and "no baseline" in report["message"], report["message"]
+    assert not report["baseline_metrics"] or not report["baseline_metrics"].get("episodes")

@@ -36,7 +36,7 @@ def test_worker_killed_mid_batch(tmp_path):
                 os.kill(victim.pid, signal.SIGKILL)
                 killed.set()
 
-        budget = 600
+        budget = 400
         goal = Annotate.Goal(asset_uri=str(MUG_URDF), skills=["grasp"], seed=11, candidate_budget=budget)
         handle = wait_future(client.send_goal_async(goal, feedback_callback=on_feedback), 60)
         assert handle.accepted

@@ -200,6 +200,8 @@ class EpisodeRunner(ArmEpisodeRunner):
             dropped=()) -> Rollout:
         """Run one episode (module docstring) and return its record."""
         self._check_request(candidates, policy)
+        if policy == "baseline":
+            candidates = ()   # it knows the part to open, not the bank's starts or trajectories
         t0 = time.perf_counter()
         art = self._art = articulation_of(asset)
         rng = np.random.default_rng([int(seed), 0xA271])

@@ -653,15 +653,17 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
 
     * path: ``(D(p) + D(f)) / 2``
     * goal: ``(G(p) + G(f)) / 2``, 0 when near
-    * obstacle: ``max_k cost(p_k)`` (dimensionless, [0, 1])
-    * clearance: ``max(0, clearance - min_k (distance(p_k) - radius))``, distance of the cell holding p_k
+    * obstacle: ``max_k cost(p_k)`` (dimensionless, [0, 1]); when near, only what exceeds the goal cell's cost
+    * clearance: ``max(0, clearance - min_k (distance(p_k) - radius))``, distance of the cell holding p_k; when
+      near, the clearance asked for is at most the goal's own (a goal 0.35 m from a cabinet is reachable only
+      by coming that close: the two critics would otherwise hold the base off it, circling)
     * smoothness: ``|(u - u_prev) / u_max|`` (dimensionless; u the first command, u_max each command's upper
       limit)
     * terminal: when near or rotating, ``|p - goal| + yaw_scale |heading error|`` (see :func:`_terminal`),
       else 0
 
     Within ``xy_tolerance`` a differential or holonomic base brakes its translation and only turns (nav2's
-    RotateToGoal). The goal checker holds within ``xy_tolerance`` and ``yaw_tolerance`` once the base can
+    RotateToGoal), from then on (latched). The goal checker holds within ``xy_tolerance`` and ``yaw_tolerance`` once the base can
     stop in one period; a last command brings it to rest. It gives up ``stuck`` when no rollout survives or
     the base has neither moved :data:`STUCK_MOVE` m nor turned :data:`STUCK_TURN` rad in :data:`STUCK_TIME` s,
     and ``max_steps`` after ``max_steps`` periods.
@@ -680,10 +682,12 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
     if not connected(cmap, start[:2], goal[:2]):
         return _outcome(cmap, goal, poses, controls, m, p.dt, totals, False, "no_path")
     path_d, goal_d = _path_field(cmap, np.asarray(path, float).reshape(-1, 2)), _goal_field(cmap, goal[:2])
+    goal_cost, goal_room = float(cmap.cost_at(goal[:2])), float(cmap._cells_at(goal[:2])[2])
     u_max = _limits(base, p)[1]
     n_sim = max(1, int(round(p.sim_time / p.dt)))
     pose, u = start, np.zeros(m)
     still, still_step = start, 0
+    rotate = False
     for step in range(p.max_steps):
         xy_err, yaw_err = float(np.linalg.norm(pose[:2] - goal[:2])), float(abs(wrap_angle(pose[2] - goal[2])))
         rest = _rest(base, u)
@@ -697,7 +701,9 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
         elif (step - still_step) * p.dt >= STUCK_TIME:
             return _outcome(cmap, goal, poses, controls, m, p.dt, totals, False, "stuck")
         near = float(goal_d(pose[:2])) <= p.terminal_distance
-        rotate = base.drive != "ackermann" and xy_err <= p.xy_tolerance
+        # latched, as nav2's stateful goal checker does: once there the base turns on the spot, and the few mm
+        # it drifts while braking do not send it back to closing in (where it would circle the goal)
+        rotate = rotate or (base.drive != "ackermann" and xy_err <= p.xy_tolerance)
         ramps = _ramp(base, p, u, _targets(base, p, u, rotate), n_sim)
         cand = ramps[:, 0]
         traj = simulate_batch(base, pose, ramps, p.dt)
@@ -709,11 +715,14 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
         heading = np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], axis=1)
         fwd = end[:, :2] + (0.0 if near else p.forward_point) * heading
         none = np.zeros(len(cand))
+        # near the goal the base may come as close to obstacles as the goal itself is: asking for more would
+        # hold it off the goal where the pull of the terminal critic balances the push of these two
+        keep = min(p.clearance + cmap.radius, goal_room) if near else p.clearance + cmap.radius
         values = {
             "path": 0.5 * (path_d(end[:, :2]) + path_d(fwd)),
             "goal": none if near else 0.5 * (goal_d(end[:, :2]) + goal_d(fwd)),
-            "obstacle": cost.max(axis=1),
-            "clearance": np.maximum(0.0, p.clearance + cmap.radius - distance.min(axis=1)),
+            "obstacle": np.maximum(0.0, cost.max(axis=1) - goal_cost) if near else cost.max(axis=1),
+            "clearance": np.maximum(0.0, keep - distance.min(axis=1)),
             "smoothness": np.linalg.norm((cand - u) / u_max, axis=1),
             "terminal": _terminal(base, p, pose, end, goal, rotate) if near or rotate else none,
         }

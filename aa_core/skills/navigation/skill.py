@@ -23,7 +23,7 @@ from aa_core.skills.navigation.config import NavView, nav_view
 from aa_core.skills.navigation.generation import (AFFORDANCE, goal_of, generate_navigation, objective, path_poses,
                                                   value)
 from aa_core.skills.navigation.optimization import optimize_navigation
-from aa_core.skills.skill import PaperFigures, Skill, finite_metric
+from aa_core.skills.skill import PaperFigures, RolloutRobot, Skill, finite_metric
 
 
 class Navigation(Skill):
@@ -37,6 +37,7 @@ class Navigation(Skill):
     on_scenes = True
     # a plan is tens of milliseconds: a batch of 64 is a few seconds
     optimize_batch = 64
+    executor = "aa_core.skills.navigation.executor:EpisodeRunner"
 
     def configure(self, emb: EmbodimentFile) -> NavView:
         return nav_view(emb, self.name)
@@ -62,6 +63,16 @@ class Navigation(Skill):
         from aa_core.skills.navigation.validation import validate_navigation
 
         return validate_navigation(world, candidates, validator, emb)
+
+    def rollout_robot(self, emb: NavView) -> RolloutRobot:
+        """The whole mobile manipulator, its URDF's root at the world origin (the executor drives its base joints)."""
+        from aa_core.errors import ConfigError
+        from aa_core.skills.navigation.executor import DROP_AFTER, root_pose
+
+        if emb.robot.arm is None:
+            raise ConfigError(f"embodiment {emb.name!r} ({emb.source}): the base {emb.robot.name!r} has no arm, so "
+                              "there is nothing to reach from its poses: it cannot run rollouts")
+        return RolloutRobot(urdf=emb.robot.urdf, root=root_pose(emb.robot), drop_after=DROP_AFTER)
 
     def ee_frame(self, emb: NavView) -> Tuple[str, Tuple[float, ...], Tuple[float, ...]]:
         """The base: its pose is the candidate's, x forward."""

@@ -203,6 +203,7 @@ class NavWorld:
         # PyBullet places a body by its base's inertial frame, not the URDF link frame
         self._inertial = (tuple(dyn[3]), tuple(dyn[4]))
         self._arm_links: List[int] = []
+        self._hand_links: Set[int] = set()
         self._ee = -1
         arm = self.robot.arm
         if arm is None:
@@ -228,6 +229,7 @@ class NavWorld:
             hand = parent[hand]
         moved = set().union(*(subtree(self._joint[j]) for j in arm.joints)) - subtree(hand)
         self._arm_links = [i for i in self._links if i in moved]
+        self._hand_links = {i for i in self._links if i in subtree(hand)}
         self._arm_dofs = [self._dofs.index(self._joint[j]) for j in arm.joints]
         lower = np.array([infos[self._joint[j]][8] for j in arm.joints], float)
         upper = np.array([infos[self._joint[j]][9] for j in arm.joints], float)
