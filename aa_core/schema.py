@@ -226,6 +226,25 @@ class LanguageAnnotation:
 
 
 @dataclass(frozen=True)
+class SceneLanguage:
+    """What a backend says about a room-scale scene; the empty default for any other asset.
+
+    ``zones`` are (zone, object names), ``relations`` (subject, relation, object) over object names,
+    ``navigation`` how the free floor is laid out, ``interaction_regions`` (object name, where a base stands to
+    act on it). Every name is a scene object's (its anchor's label).
+    """
+
+    room_type: str = ""
+    zones: Tuple[Tuple[str, Tuple[str, ...]], ...] = ()
+    relations: Tuple[Tuple[str, str, str], ...] = ()
+    navigation: str = ""
+    interaction_regions: Tuple[Tuple[str, str], ...] = ()
+    backend: str = ""
+    rejected: int = 0
+    rejection_reasons: Tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Target:
     kind: str = ""
     points: Tuple[Tuple[float, float, float], ...] = ()

@@ -31,6 +31,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AffordanceRegion.msg"
   "msg/Symmetry.msg"
   "msg/LanguageAnnotation.msg"
+  "msg/SceneZone.msg"
+  "msg/SceneLanguage.msg"
   "msg/AssetAnnotation.msg"
   "msg/RolloutAttempt.msg"
   "msg/Rollout.msg"

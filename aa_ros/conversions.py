@@ -339,6 +339,24 @@ def language_from_msg(m: M.LanguageAnnotation) -> S.LanguageAnnotation:
         rejection_reasons=tuple(m.rejection_reasons))
 
 
+def scene_language_msg(a: S.SceneLanguage) -> M.SceneLanguage:
+    return M.SceneLanguage(
+        room_type=a.room_type, zones=[M.SceneZone(name=n, objects=list(o)) for n, o in a.zones],
+        relation_subjects=[r[0] for r in a.relations], relations=[r[1] for r in a.relations],
+        relation_objects=[r[2] for r in a.relations], navigation=a.navigation,
+        region_objects=[o for o, _ in a.interaction_regions],
+        region_descriptions=[d for _, d in a.interaction_regions], backend=a.backend, rejected=int(a.rejected),
+        rejection_reasons=list(a.rejection_reasons))
+
+
+def scene_language_from_msg(m: M.SceneLanguage) -> S.SceneLanguage:
+    return S.SceneLanguage(
+        room_type=m.room_type, zones=tuple((z.name, tuple(z.objects)) for z in m.zones),
+        relations=tuple(zip(m.relation_subjects, m.relations, m.relation_objects)), navigation=m.navigation,
+        interaction_regions=tuple(zip(m.region_objects, m.region_descriptions)), backend=m.backend,
+        rejected=m.rejected, rejection_reasons=tuple(m.rejection_reasons))
+
+
 # ---------------------------------------------------------------- rollouts
 
 ROLLOUT_FRAME = "world"

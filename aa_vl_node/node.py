@@ -13,7 +13,7 @@ from aa_interfaces.srv import GroundAsset
 from aa_ros import params, qos
 from aa_ros.base import AANode
 from aa_ros.conversions import (anchor_msg, asset_msg, cloud_msg, keypoint_msg, language_msg, part_msg,
-                                region_msg, symmetry_msg, joint_msg)
+                                region_msg, scene_language_msg, symmetry_msg, joint_msg)
 from aa_ros.spin import answer_errors, run_node
 
 
@@ -50,7 +50,8 @@ class VlNode(AANode):
         g = ground(asset, self._cfg, self._backend, logger=self._core_log)
         stamp = self.get_clock().now().to_msg()
         a = AssetAnnotation(asset_id=asset.asset_id, asset_uri=asset.uri,
-                            language=language_msg(g.language), parts=[part_msg(x) for x in g.parts],
+                            language=language_msg(g.language), scene=scene_language_msg(g.scene),
+                            parts=[part_msg(x) for x in g.parts],
                             keypoints=[keypoint_msg(x) for x in g.keypoints],
                             regions=[region_msg(x) for x in g.regions],
                             symmetries=[symmetry_msg(x) for x in g.symmetries],
@@ -66,6 +67,8 @@ class VlNode(AANode):
                             f"{len(g.regions)} affordance regions, {len(g.keypoints)} keypoints, coverage "
                             f"{g.cloud.coverage:.3f}, language {g.language.backend} "
                             f"({g.language.rejected} answers rejected)"
+                            + (f"; a {g.scene.room_type} scene with {len(g.scene.zones)} zones ({g.scene.backend})"
+                               if g.scene.room_type else "")
                             + (f"; warnings: {'; '.join(asset.warnings)}" if asset.warnings else ""))
         response.asset = asset_msg(asset)
         response.anchors = a.anchors

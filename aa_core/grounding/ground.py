@@ -22,12 +22,14 @@ import numpy as np
 from aa_core.grounding.articulated import articulated_grounding
 from aa_core.grounding.affordances import affordance_regions, affordance_skills, keypoints, named_regions
 from aa_core.grounding.scene import scene_anchors
+from aa_core.grounding.scene_language import scene_language
 from aa_core.grounding.anchoring import AnchorLabels
 from aa_core.errors import ConfigError
 from aa_core.grounding.fused_cloud import CloudConfig, FusedCloud, build_cloud, farthest_point_indices
 from aa_core.grounding.language import DescribeRequest, OfflineBackend
 from aa_core.grounding.parts import detect_symmetries, propagate_labels, segment_parts
-from aa_core.schema import AffordanceRegion, Anchor, Asset, Keypoint, LanguageAnnotation, Part, Symmetry
+from aa_core.schema import (AffordanceRegion, Anchor, Asset, Keypoint, LanguageAnnotation, Part, SceneLanguage,
+                            Symmetry)
 from aa_core.grounding.views import View
 
 _LOG = logging.getLogger(__name__)
@@ -74,6 +76,7 @@ class Grounding:
     symmetries: Tuple[Symmetry, ...]
     language: LanguageAnnotation
     anchors: Tuple[Anchor, ...]
+    scene: SceneLanguage = SceneLanguage()   # a room-scale scene's (scene_language.py)
 
 
 def ground(asset: Asset, cfg: GroundingConfig = GroundingConfig(), backend=None,
@@ -121,9 +124,13 @@ def ground(asset: Asset, cfg: GroundingConfig = GroundingConfig(), backend=None,
     moving, moving_regions = articulated_grounding(asset)
     anchors += moving + scene_anchors(asset)
     regions = list(regions) + named + moving_regions
+    scene = scene_language(asset, backend)
+    if scene.room_type:
+        log.info("%s: a %s scene, zones %s (%s)", asset.name, scene.room_type, [z for z, _ in scene.zones],
+                 scene.backend)
     return Grounding(cloud=cloud, labels=labels, parts=tuple(parts), keypoints=tuple(kps),
                      regions=tuple(regions), symmetries=tuple(symmetries), language=language,
-                     anchors=tuple(anchors))
+                     anchors=tuple(anchors), scene=scene)
 
 
 def _metadata(asset: Asset) -> Tuple[Tuple[str, str], ...]:

@@ -3,6 +3,7 @@ std_msgs/Header header
 string asset_id
 string asset_uri
 LanguageAnnotation language
+SceneLanguage scene           # a room-scale scene's room type, zones, relations, navigation structure
 Part[] parts
 Keypoint[] keypoints
 AffordanceRegion[] regions

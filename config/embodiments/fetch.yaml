@@ -40,6 +40,7 @@
         # continuous)
         arm_joints: [torso_lift_joint, shoulder_pan_joint, shoulder_lift_joint, upperarm_roll_joint, elbow_flex_joint, forearm_roll_joint, wrist_flex_joint, wrist_roll_joint]
         arm_ee_link: gripper_link          # ManiSkill's Fetch end-effector link, between the two fingers
+        arm_approach_axis: [1.0, 0.0, 0.0] # gripper_link's x: the fingers point along it (gripper_axis joint)
         reach_tolerance: 0.02              # m between gripper_link and the target that counts as reached
     skills:
       navigation:                          # approach poses in room-scale scenes (aa_core/skills/navigation)

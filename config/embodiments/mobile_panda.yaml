@@ -45,6 +45,7 @@
         home_positions: [0.0, -0.01, -1.71, 2.73, -2.2, -1.23, 1.83, -2.46, 0.0, 0.0]
         arm_joints: [linear_actuator_height, right_panda_joint1, right_panda_joint2, right_panda_joint3, right_panda_joint4, right_panda_joint5, right_panda_joint6, right_panda_joint7]
         arm_ee_link: right_panda_hand_tcp  # ManiSkill's TCP: between the fingertips, 0.1034 m beyond the hand
+        arm_approach_axis: [0.0, 0.0, 1.0] # the Panda TCP's z: the fingers point along it
         reach_tolerance: 0.02              # m between the TCP and the target that counts as reached
     skills:
       navigation:                          # approach poses in room-scale scenes (aa_core/skills/navigation)

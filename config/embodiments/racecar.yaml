@@ -36,6 +36,7 @@
         home_positions: []
         arm_joints: []                     # no arm
         arm_ee_link: ""
+        arm_approach_axis: []
         reach_tolerance: 0.02
     skills:
       navigation:                          # approach poses in room-scale scenes (aa_core/skills/navigation)

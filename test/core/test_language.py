@@ -638,3 +638,86 @@ def test_a_support_the_vlm_names_is_the_one_hanging_uses(fake, tmp_path):
     kept = supports(grounded)
     assert len(kept) == 1
     assert np.linalg.norm(np.asarray(kept[0].point) - np.asarray(named.center)) < 0.03
+
+
+# --------------------------------------------------------------------------- scene language
+
+SCENE_ANSWER = {
+    "room_type": "storage room",
+    "zones": [{"name": "work", "objects": ["table"]}, {"name": "storage", "objects": ["cabinet", "shelf"]}],
+    "relations": [{"subject": "cabinet", "relation": "near", "object": "table"}],
+    "navigation": "Two rooms joined by a doorway in the shared wall.",
+    "interaction_regions": [{"object": "shelf", "region": "the floor west of it"}],
+}
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    from aa_testing import two_rooms_asset
+
+    return {d: two_rooms_asset(d) for d in (True, False)}
+
+
+@pytest.fixture(scope="module")
+def scene_req(rooms):
+    from aa_core.grounding.scene_language import scene_request
+    from aa_core.skills.navigation.maps import scene_maps, scene_objects
+
+    a = rooms[True]
+    return scene_request(a, scene_objects(a), scene_maps(a), views=True)
+
+
+def test_offline_scene_language_says_what_the_names_and_the_free_floor_say(rooms):
+    from aa_core.grounding.scene_language import scene_language
+
+    open_, sealed = scene_language(rooms[True]), scene_language(rooms[False])
+    assert open_.backend == "offline" and open_.room_type == "unknown"   # no name says which room
+    assert dict(open_.zones) == {"storage": ("cabinet", "shelf"), "preparation": ("table",)}
+    assert "one connected region" in open_.navigation
+    assert "2 separate regions" in sealed.navigation
+    regions = dict(open_.interaction_regions)
+    assert set(regions) == {"table", "cabinet", "shelf"} and all("free floor" in r for r in regions.values())
+
+
+def test_a_vlm_gets_eight_room_views_and_the_top_view_and_its_grounded_answer_is_kept(fake, scene_req):
+    from aa_core.grounding.scene_language import describe_scene
+
+    assert len(scene_req.views) == 8 and scene_req.top_view is not None
+    fake.script(chat(SCENE_ANSWER))
+    backend = _backend(fake, max_images=9)
+    s = describe_scene(scene_req, backend)
+    assert s.backend == f"openai:{MODEL}" and s.rejected == 0
+    assert s.room_type == "storage room" and dict(s.zones)["storage"] == ("cabinet", "shelf")
+    assert s.relations == (("cabinet", "near", "table"),)
+    (req,) = fake.requests
+    images = images_of(req)
+    assert len(images) == 9 and images[-1].shape == scene_req.top_view.shape
+    assert all(im.shape == scene_req.views[0].shape for im in images[:8])
+    assert "- shelf (" in text_of(req) and "one connected region" in text_of(req)
+
+
+@pytest.mark.parametrize("change, category", [
+    ({"zones": [{"name": "storage", "objects": ["sofa"]}]}, "ungrounded"),
+    ({"relations": [{"subject": "table", "relation": "hovers over", "object": "shelf"}]}, "schema"),
+    ({"navigation": None}, "schema"),
+])
+def test_an_answer_naming_what_is_not_there_or_malformed_falls_back_to_offline(fake, scene_req, change, category):
+    from aa_core.grounding.scene_language import describe_scene, offline_scene_language
+
+    fake.script(chat({**SCENE_ANSWER, **change}))
+    backend = _backend(fake)
+    s = describe_scene(scene_req, backend)
+    offline = offline_scene_language(scene_req)
+    assert s.backend == f"openai:{MODEL}+offline" and s.rejected == 1 and category in s.rejection_reasons[0]
+    assert (s.room_type, s.zones, s.navigation) == (offline.room_type, offline.zones, offline.navigation)
+    assert backend.stats["by_reason"][category] == 1
+    # max_images 8: seven room views and the top view
+    assert len(images_of(fake.requests[0])) == 8
+
+
+def test_an_object_is_no_scene_and_has_no_scene_language():
+    from aa_core.assets.loading import load_asset
+    from aa_core.grounding.scene_language import scene_language
+    from aa_testing import MUG_URDF
+
+    assert scene_language(load_asset(str(MUG_URDF))).room_type == ""

@@ -38,7 +38,7 @@ def scene():
 @pytest.fixture(scope="module")
 def bank(scene, view):
     ids = [a.anchor_id for a in scene_anchors(scene) if a.kind == "scene_object"]
-    generated = NAV.generate(scene, view, 36, 0, type("Labels", (), {"anchor_ids": ids})(), LOG)
+    generated = NAV.generate(scene, view, 60, 0, type("Labels", (), {"anchor_ids": ids})(), LOG)
     optimized = [c for c in NAV.optimize(generated, scene, view, None, LOG) if c.stage >= STAGE_IK_FEASIBLE]
     world = NavSkillWorld(view, LOG)
     try:
@@ -93,14 +93,19 @@ def test_a_pose_too_far_from_its_target_fails_on_the_arm_and_the_next_one_is_tri
     from aa_core.skills.navigation.generation import scene_of
     from aa_core.skills.navigation.planning import connected
 
-    r0 = runner.run(scene, bank, "bank", 0, 3)
-    first = next(c for c in bank if c.candidate_id == r0.candidate_id)
-    # its pose moved back from the target along the face's normal, onto free floor the base can drive to
+    # a retained pose moved back from its target along the face's normal, onto free floor the base can drive to
     _, _, cmap = scene_of(scene, view)
-    gx, gy, gyaw = goal_of(first)
-    n = np.asarray(first.target.normals[0], float)[:2]
-    spots = [np.array([gx, gy]) + d * n for d in (1.6, 1.4, 1.8, 2.0)]
-    spot = next(xy for xy in spots if cmap.free(xy) and connected(cmap, xy, [gx, gy]))
+
+    def spots():
+        for c in bank:
+            gx, gy, gyaw = goal_of(c)
+            n = np.asarray(c.target.normals[0], float)[:2]
+            for d in np.arange(1.4, 2.6, 0.1):
+                xy = np.array([gx, gy]) + d * n
+                if cmap.free(xy) and connected(cmap, xy, [gx, gy]):
+                    yield c, xy, gyaw
+
+    first, spot, gyaw = next(spots())
     far = first.replace(candidate_id="far", params=dataclasses.replace(first.params,
                                                                        ee_poses=(yaw_pose(*spot, gyaw),)))
     others = [c for c in bank if c.anchor_id == first.anchor_id and c.candidate_id != first.candidate_id]

@@ -230,12 +230,21 @@ def test_set_scene_twice_leaves_only_the_second_scene(fetch):
 
 # -- reaching --
 
-def test_fetch_reaches_a_point_on_the_table_top_in_front_of_it(fetch):
+def test_fetch_reaches_a_point_over_the_table_top_in_front_of_it_pointing_down(fetch):
     fetch.set_scene(room())
     base = np.array([TABLE_X0 - 0.5, 0.0, 0.0])
-    target = np.array([base[0] + 0.6, 0.0, TABLE_TOP])
-    r = fetch.reach(base, target[None])
+    target = np.array([base[0] + 0.6, 0.0, TABLE_TOP + 0.05])
+    down = np.array([[0.0, 0.0, -1.0]])
+    r = fetch.reach(base, target[None], approaches=down)
     assert r.reached and r.reason == "" and r.target_index == 0 and r.error <= 0.02
+    for name, q in r.joints:
+        p.resetJointState(fetch.body, fetch._joint[name], q, physicsClientId=fetch.cid)
+    assert fetch._axis_error(down[0]) <= np.radians(15)
+    # a point in the table's top: the hand would have to be through it
+    inside = np.array([base[0] + 0.6, 0.0, TABLE_TOP - 0.03])
+    r_in = fetch.reach(base, inside[None], approaches=down)
+    assert not r_in.reached and r_in.reason == "arm_collision"
+    r = fetch.reach(base, target[None])
     assert [j for j, _ in r.joints] == list(fetch.robot.arm.joints)
     # the configuration found puts the gripper there
     for name, q in r.joints:

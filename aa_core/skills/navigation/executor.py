@@ -64,7 +64,7 @@ from aa_core.rollout.types import POLICIES, Rollout, RolloutAttempt
 from aa_core.schema import Asset, Candidate, Pose
 from aa_core.se3 import axis_angle_quat
 from aa_core.skills.navigation.config import NavView
-from aa_core.skills.navigation.generation import goal_of, scene_of, start_of
+from aa_core.skills.navigation.generation import goal_of, reach_of, scene_of, start_of
 from aa_core.skills.navigation.types import wrap_angle
 from aa_core.skills.navigation.world import NavWorld
 
@@ -77,15 +77,17 @@ START_TRIES = 200
 # s held after the drive and after the arm's motion before the outcome is measured
 SETTLE = 0.5
 # the arm's planner (OMPL RRTConnect through aa_core.arm.planning): s per plan, rad between checked states
-ARM_PLAN_TIME, ARM_RESOLUTION = 2.0, 0.03
-# rad from the IK solution within which the hand may touch the scene (its last approach)
-HAND_FREE = 0.1
+ARM_PLAN_TIME, ARM_RESOLUTION = 5.0, 0.03
+# m from the target point within which the hand may touch the scene (its last approach)
+HAND_FREE = 0.08
 # of each joint's URDF velocity limit the arm moves at; acceleration limit per unit of that speed (1/s)
 ARM_SPEED, ARM_ACCEL = 0.5, 2.0
 DEFAULT_JOINT_SPEED = 1.0       # rad/s or m/s for a joint whose URDF gives none
 DEFAULT_EFFORT = 200.0          # N or N m for a joint whose URDF gives none
 BASE_FORCE = 1e4                # N (N m): the virtual joints' motors, stiff like the rigid base they stand for
 MAX_ATTEMPTS, MAX_CANDIDATES, DROP_AFTER = 3, 12, 3
+# rad the base turns on the spot when no drive from where it stands reaches the pose (nav2's spin recovery)
+RECOVERY_TURNS = (math.pi / 2, -math.pi / 2, math.pi)
 BASELINE_SHIFT = 2.0            # m the baseline's goal may move from the target's centre
 BASELINE_SPACING = 0.3          # m between successive baseline goals
 BASELINE_POINTS = 3             # of the target's points the baseline's arm tries, the nearest
@@ -266,9 +268,9 @@ class EpisodeRunner:
         t0 = time.perf_counter()
         view, w = self.view, self.world
         anchor, centre, start, params, own = self.draw_task(asset, candidates, seed)
-        points = [np.asarray(c.target.points[2], float) for c in own]
+        points = [reach_of(c) for c in own]
         if policy == "bank":
-            queue = [(c.candidate_id, goal_of(c), [np.asarray(c.target.points[2], float)], c)
+            queue = [(c.candidate_id, goal_of(c), [reach_of(c)], c)
                      for c in own if c.candidate_id not in frozenset(dropped)]
         else:
             queue = [(f"baseline-{seed}-{k}", g, _nearest(points, g), None)
@@ -295,41 +297,45 @@ class EpisodeRunner:
         while queue and attempts < MAX_ATTEMPTS and considered < MAX_CANDIDATES:
             cid, goal, targets, cand = queue.pop(0)
             considered += 1
-            motion = self._drive_plan(asset, w.base_pose(), goal)
+            before = dict(contacts)
+            motion, spun = self._drive_plan(asset, w.base_pose(), goal), 0.0
+            if isinstance(motion, str):
+                motion, spun = self._recover(asset, goal, motion, contacts, recorder)
             if isinstance(motion, str):
                 log.append(RolloutAttempt(cid, anchor, "plan_failed", motion))
                 continue
             attempts += 1
-            before = dict(contacts)
-            self._drive(motion, contacts, recorder)
+            self._drive(motion.poses, motion.dt, contacts, recorder)
             end = w.base_pose()
             xy_err = float(np.linalg.norm(end[:2] - goal[:2]))
             yaw_err = abs(float(wrap_angle(end[2] - goal[2])))
-            detail = ""
+            failure, notes = "", []
+            if spun:
+                notes.append(f"after turning {math.degrees(spun):.0f} deg on the spot to replan")
             if contacts["body"] > before["body"]:
-                detail = "collision while driving"
+                failure = "collision while driving"
             elif xy_err > view.validation.xy_tolerance or yaw_err > view.validation.yaw_tolerance:
-                detail = f"goal not reached ({xy_err * 100:.1f} cm, {math.degrees(yaw_err):.1f} deg off)"
+                failure = f"goal not reached ({xy_err * 100:.1f} cm, {math.degrees(yaw_err):.1f} deg off)"
             q_arm, target, path = None, None, None
-            if not detail:
+            if not failure:
                 arm = self._arm_plan(end, targets, seed)
                 if isinstance(arm, str):
-                    detail = arm
+                    failure = arm
                 else:
                     q_arm, target, path = arm
                     before = dict(contacts)
                     self._follow(path, contacts, recorder)
                     err = float(np.linalg.norm(w.ee_position() - target))
                     if contacts["body"] > before["body"]:
-                        detail = "the arm touched the scene"
+                        failure = "the arm touched the scene"
                     elif err > view.robot.arm.tolerance:
-                        detail = f"target not reached ({err * 1000:.0f} mm off)"
-            ok = not detail
-            last = (cid, goal, target if target is not None else targets[0], q_arm, cand)
-            if ok:
-                touched = contacts["hand"] - before["hand"]
-                detail = "reached" + (f" (the hand touching the scene for {touched} steps at the end)"
-                                      if touched else "")
+                        failure = f"target not reached ({err * 1000:.0f} mm off)"
+                    elif contacts["hand"] > before["hand"]:
+                        notes.append(f"the hand touching the scene for {contacts['hand'] - before['hand']} steps "
+                                     "at the end")
+            ok = not failure
+            last = (cid, goal, target if target is not None else targets[0][0], q_arm, cand)
+            detail = (failure or "reached") + (f" ({'; '.join(notes)})" if notes else "")
             log.append(RolloutAttempt(cid, anchor, "succeeded" if ok else "failed", detail, executed=True))
             if ok:
                 success = True
@@ -372,13 +378,32 @@ class EpisodeRunner:
             return f"no drive to the pose ({refined.reason or 'not reached'})"
         return refined
 
-    def _drive(self, refined, contacts, recorder) -> None:
+    def _recover(self, asset: Asset, goal: np.ndarray, why: str, contacts, recorder):
+        """nav2's spin recovery: the first of :data:`RECOVERY_TURNS` from whose end the planner reaches ``goal``
+        is turned on the spot and the drive planned again from where the base then is; (drive, turn) or
+        (why not, 0)."""
         w = self.world
-        poses = np.asarray(refined.poses, float).copy()
+        for turn in RECOVERY_TURNS:
+            here = w.base_pose()
+            if isinstance(self._drive_plan(asset, here + np.array([0.0, 0.0, turn]), goal), str):
+                continue
+            rate = 0.5 * self.view.robot.base.max_yaw_rate
+            steps = max(2, int(math.ceil(abs(turn) / rate / self.view.planning.dt)))
+            spin = here + np.outer(np.linspace(0.0, 1.0, steps + 1), [0.0, 0.0, turn])
+            self._drive(spin, self.view.planning.dt, contacts, recorder)
+            motion = self._drive_plan(asset, w.base_pose(), goal)
+            if not isinstance(motion, str):
+                return motion, turn
+        return why, 0.0
+
+    def _drive(self, poses, dt: float, contacts, recorder) -> None:
+        """The base through ``poses`` (n, 3), one every ``dt`` s, then held while the world settles."""
+        w = self.world
+        poses = np.asarray(poses, float).copy()
         poses[:, 2] = np.unwrap(poses[:, 2])
         # the virtual yaw joint is continuous: the path starts where the joint is, not at its wrapped value
         poses[:, 2] += w.positions()[w._col[VIRTUAL_JOINTS[2]]] - poses[0, 2]
-        n = max(1, int(round(refined.dt / TIME_STEP)))
+        n = max(1, int(round(dt / TIME_STEP)))
         for a, b in zip(poses[:-1], poses[1:]):
             for s in range(1, n + 1):
                 w.set_targets(VIRTUAL_JOINTS, w._virtual(a + (b - a) * s / n))
@@ -391,20 +416,23 @@ class EpisodeRunner:
         from aa_core.arm.planning import plan, time_parameterize
 
         m = self.model
-        r = m.reach(pose, np.asarray(targets, float))
+        points = np.array([t for t, _ in targets], float)
+        approaches = None if any(a is None for _, a in targets) else np.array([a for _, a in targets], float)
+        r = m.reach(pose, points, approaches=approaches)
         if not r.reached:
             return f"no IK for the target from where the base stopped ({r.reason}, {r.error * 1000:.0f} mm)"
         home = self.world.arm_q()
         goal = np.array([q for _, q in r.joints])
         # a continuous joint turns the short way round
         goal = np.where(m._continuous, home + np.asarray(wrap_angle(goal - home)), goal)
-        checker = _ArmChecker(m, pose, home, goal)
+        target = points[r.target_index]
+        checker = _ArmChecker(m, pose, home, goal, target)
         found = plan(checker, home, goal, time_limit=ARM_PLAN_TIME, seed=int(seed), resolution=ARM_RESOLUTION)
         if not found.success:
             return f"no arm path to the IK solution ({found.reason}: {found.detail})"
         speed = self.world.speeds(self.view.robot.arm.joints)
         timed = time_parameterize(found.waypoints, speed, speed * ARM_ACCEL, dt=TIME_STEP)
-        return goal, np.asarray(targets[r.target_index], float), timed.positions
+        return goal, target, timed.positions
 
     def _follow(self, positions: np.ndarray, contacts, recorder) -> None:
         """The arm through ``positions`` (one per physics step), then held while the world settles."""
@@ -423,13 +451,13 @@ class EpisodeRunner:
 class _ArmChecker:
     """:func:`aa_core.arm.planning.plan`'s collision checker on the kinematic world, the base at one pose.
 
-    A configuration collides when an arm link is inside the scene, or a hand link is and the configuration is
-    more than :data:`HAND_FREE` (rad) from the goal: the hand may touch what it reaches for, as the validation
+    A configuration collides when an arm link is inside the scene, or a hand link is while the end effector is
+    more than :data:`HAND_FREE` (m) from the target: the hand may touch what it reaches for, as the validation
     allows, nothing else.
     """
 
-    def __init__(self, world: DriveWorld, pose, start, goal):
-        self.world, self.goal = world, np.asarray(goal, float)
+    def __init__(self, world: DriveWorld, pose, start, goal, target):
+        self.world, self.goal, self.target = world, np.asarray(goal, float), np.asarray(target, float)
         lower, upper = np.array(world._lower), np.array(world._upper)
         span = np.maximum(np.abs(start), np.abs(goal)) + math.pi
         self.lower = np.where(np.isfinite(lower), lower, -span)
@@ -445,8 +473,9 @@ class _ArmChecker:
         w._set_arm(np.asarray(q, float))
         if w._distance(w._arm_links, 0.0) < 0.0:
             return True
-        near = float(np.linalg.norm(np.asarray(q, float) - self.goal)) <= HAND_FREE
-        return not near and w._distance(sorted(w._hand_links), 0.0) < 0.0
+        if w._distance(sorted(w._hand_links), 0.0) >= 0.0:
+            return False
+        return float(np.linalg.norm(w.ee_position() - self.target)) > HAND_FREE
 
     def first_collision(self, path) -> Optional[int]:
         for k, q in enumerate(np.asarray(path, float)):
@@ -455,11 +484,11 @@ class _ArmChecker:
         return None
 
 
-def _nearest(points: Sequence[np.ndarray], goal: np.ndarray) -> List[np.ndarray]:
-    """The :data:`BASELINE_POINTS` distinct points nearest the base at ``goal``, nearest first."""
-    distinct: List[np.ndarray] = []
-    for q in sorted(points, key=lambda q: float(np.linalg.norm(q[:2] - goal[:2]))):
-        if all(np.linalg.norm(q - d) > 1e-3 for d in distinct):
+def _nearest(points: Sequence[tuple], goal: np.ndarray) -> List[tuple]:
+    """The :data:`BASELINE_POINTS` distinct (point, approach) nearest the base at ``goal``, nearest first."""
+    distinct: List[tuple] = []
+    for q in sorted(points, key=lambda q: float(np.linalg.norm(q[0][:2] - goal[:2]))):
+        if all(np.linalg.norm(q[0] - d[0]) > 1e-3 for d in distinct):
             distinct.append(q)
     return distinct[:BASELINE_POINTS]
 

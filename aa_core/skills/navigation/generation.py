@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from collections import OrderedDict
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy import ndimage
@@ -52,17 +52,21 @@ class NavTarget:
     handle: Optional[np.ndarray] = None
     top: float = float("nan")
 
-    def reach(self, face: np.ndarray, normal: np.ndarray, gen) -> np.ndarray:
-        """The arm's target point when the base faces ``face`` (its centre) with outward ``normal`` (map frame)."""
+    def reach(self, face: np.ndarray, normal: np.ndarray, gen) -> Tuple[np.ndarray, np.ndarray]:
+        """The arm's target point when the base faces ``face`` (its centre) with outward ``normal`` (map frame),
+        and the direction a hand acts along there: down onto a support's top, else into the face."""
         n = np.array([normal[0], normal[1], 0.0])
         n /= max(np.linalg.norm(n), 1e-9)
         if self.handle is not None:
             p = self.handle + REACH_OFFSET * n
-        elif np.isfinite(self.top):
+        elif np.isfinite(self.top) and self.top + REACH_OFFSET <= gen.max_height:
             p = np.array([face[0], face[1], self.top + REACH_OFFSET]) - REACH_INSET * n
+            return p, np.array([0.0, 0.0, -1.0])
         else:
+            # a top above the arm's heights is acted on from the side, like any face: clipping the point's
+            # height would put it inside the object
             p = np.asarray(face, float) + REACH_OFFSET * n
-        return np.array([p[0], p[1], np.clip(p[2], gen.min_height, gen.max_height)])
+        return np.array([p[0], p[1], np.clip(p[2], gen.min_height, gen.max_height)]), -n
 
 
 def yaw_pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
@@ -201,12 +205,12 @@ def _candidate(asset, view, t: NavTarget, start, a, goal, shift, reason) -> Cand
               ("entered", float(a.entered)), ("shift", shift), ("start_x", float(start[0])),
               ("start_y", float(start[1])), ("start_yaw", float(start[2])), ("goal_x", float(a.goal[0])),
               ("goal_y", float(a.goal[1])), ("goal_yaw", float(a.goal[2])))
+    point, approach = t.reach(a.face, a.normal, view.generation)
     c = Candidate(
         candidate_id=f"{asset.asset_id[:8]}-navigation-{t.label}", skill="navigation", object_id=asset.asset_id,
         anchor_id=t.anchor_id, affordance=AFFORDANCE,
-        target=Target(kind=a.mode, points=(tuple(t.centre), tuple(a.face), tuple(t.reach(a.face, a.normal,
-                                                                                           view.generation))),
-                      normals=(tuple(a.normal),), frame=yaw_pose(*goal)),
+        target=Target(kind=a.mode, points=(tuple(t.centre), tuple(a.face), tuple(map(float, point))),
+                      normals=(tuple(a.normal), tuple(map(float, approach))), frame=yaw_pose(*goal)),
         params=Params(end_effectors=(view.effector,), ee_poses=(yaw_pose(*goal),), directions=(tuple(a.normal),),
                       values=values),
         trajectory_family=f"dwb-{view.robot.base.drive}",
@@ -229,6 +233,12 @@ def goal_of(c: Candidate) -> np.ndarray:
 
 def start_of(c: Candidate) -> np.ndarray:
     return np.array([value(c, "start_x"), value(c, "start_y"), value(c, "start_yaw")])
+
+
+def reach_of(c: Candidate):
+    """(the arm's target point (3,), the direction a hand acts along there (3,) or None for older candidates)."""
+    normals = c.target.normals
+    return np.asarray(c.target.points[2], float), (np.asarray(normals[1], float) if len(normals) > 1 else None)
 
 
 def path_poses(c: Candidate) -> np.ndarray:

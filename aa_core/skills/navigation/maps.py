@@ -510,42 +510,45 @@ def _colours(n: int) -> np.ndarray:
     return (np.array(rgb).reshape(-1, 3)[:, ::-1] * 255).astype(np.uint8)
 
 
+def map_image(name: str, grid: GridMap, objects: Sequence[SceneObject]) -> np.ndarray:
+    """The picture :func:`map_pictures` writes for ``grid`` (BGR): ``rows * px + 40`` by ``cols * px``."""
+    kinds = {o.name: o.kind for o in objects}
+    px = max(1, int(math.ceil(PIXELS_PER_METRE * grid.resolution - 1e-9)))
+    data = np.asarray(grid.data)
+    if grid.labels:
+        palette = _colours(len(grid.labels))
+        for i, label in enumerate(grid.labels):
+            if kinds.get(label) == "wall":
+                palette[i] = (70, 70, 70)
+        image = np.where((data >= 0)[..., None], palette[np.maximum(data, 0)], np.uint8(255)).astype(np.uint8)
+    else:
+        image = _occupancy_image(data)
+    big = cv2.resize(np.ascontiguousarray(image[::-1]), None, fx=px, fy=px, interpolation=cv2.INTER_NEAREST)
+    if grid.labels:
+        taken: List[Tuple[int, int, int, int]] = []
+        for i, label in enumerate(grid.labels):
+            rc = np.argwhere(data == i)
+            if len(rc) * grid.resolution ** 2 >= MIN_LABEL_AREA and kinds.get(label) != "wall":
+                r, c = rc.mean(axis=0)
+                _name(big, label, (int((c + 0.5) * px), int((data.shape[0] - r - 0.5) * px)), taken)
+    return np.vstack([big, _strip(big.shape[1], px, grid.resolution, f"{name}  ({grid.resolution:g} m/cell, +y up)")])
+
+
 def map_pictures(maps: Dict[str, GridMap], objects: Sequence[SceneObject], folder) -> List[pathlib.Path]:
-    """Write each map as ``<folder>/map_<name>.png``; the paths.
+    """Write each map as ``<folder>/map_<name>.png`` (:func:`map_image`); the paths.
 
     Occupancy maps: free white, occupied black, unknown grey. The layout: a
     colour per instance (walls dark grey), each instance's name at the
     centroid of its cells. Every picture has +y up, ``ceil(PIXELS_PER_METRE
     * resolution)`` px per cell (a 6 m room at least 600 px across) and a
-    :data:`_BAR` px strip below the map with its name and a 1 m scale bar:
-    ``rows * px + 40`` by ``cols * px`` px.
+    :data:`_BAR` px strip below the map with its name and a 1 m scale bar.
     """
     folder = pathlib.Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    kinds = {o.name: o.kind for o in objects}
     out = []
     for name, grid in maps.items():
-        px = max(1, int(math.ceil(PIXELS_PER_METRE * grid.resolution - 1e-9)))
-        data = np.asarray(grid.data)
-        if grid.labels:
-            palette = _colours(len(grid.labels))
-            for i, label in enumerate(grid.labels):
-                if kinds.get(label) == "wall":
-                    palette[i] = (70, 70, 70)
-            image = np.where((data >= 0)[..., None], palette[np.maximum(data, 0)], np.uint8(255)).astype(np.uint8)
-        else:
-            image = _occupancy_image(data)
-        big = cv2.resize(np.ascontiguousarray(image[::-1]), None, fx=px, fy=px, interpolation=cv2.INTER_NEAREST)
-        if grid.labels:
-            taken: List[Tuple[int, int, int, int]] = []
-            for i, label in enumerate(grid.labels):
-                rc = np.argwhere(data == i)
-                if len(rc) * grid.resolution ** 2 >= MIN_LABEL_AREA and kinds.get(label) != "wall":
-                    r, c = rc.mean(axis=0)
-                    _name(big, label, (int((c + 0.5) * px), int((data.shape[0] - r - 0.5) * px)), taken)
         path = folder / f"map_{name}.png"
-        cv2.imwrite(str(path), np.vstack([big, _strip(big.shape[1], px, grid.resolution,
-                                                      f"{name}  ({grid.resolution:g} m/cell, +y up)")]))
+        cv2.imwrite(str(path), map_image(name, grid, objects))
         out.append(path)
     return out
 

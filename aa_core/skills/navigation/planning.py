@@ -416,6 +416,10 @@ class DwbParams:
         The goal checker: m, rad (nav2's SimpleGoalChecker defaults).
     max_steer_rate : float
         rad/s, how fast an Ackermann base turns its steering.
+    shim_angle, shim_lookahead : float
+        nav2's RotationShimController: a differential base heading more than ``shim_angle`` (rad) away from
+        the coarse path's point ``shim_lookahead`` (m) ahead at the start turns on the spot towards it before
+        the rollouts take over (nav2's defaults: 0.785 rad, 0.5 m).
     max_steps : int
         Control periods before giving up (``max_steps``).
     """
@@ -438,6 +442,8 @@ class DwbParams:
     xy_tolerance: float = 0.25
     yaw_tolerance: float = 0.25
     max_steer_rate: float = 1.0
+    shim_angle: float = 0.785
+    shim_lookahead: float = 0.5
     max_steps: int = 1000
 
     def __post_init__(self):
@@ -577,10 +583,22 @@ def _path_field(cmap: Costmap, path: np.ndarray) -> _Field:
     return _Field(d, cmap.grid, float(d.max()))
 
 
+def _path_heading(path: np.ndarray, along: np.ndarray, xy: np.ndarray, lookahead: float) -> float:
+    """Heading from ``xy`` to the point ``lookahead`` m along the polyline ``path`` (k, 2) past its vertex nearest
+    ``xy`` (``along``: the vertices' arc lengths)."""
+    k = int(np.argmin(np.linalg.norm(path - xy, axis=1)))
+    s = min(along[k] + lookahead, along[-1])
+    ahead = np.array([np.interp(s, along, path[:, 0]), np.interp(s, along, path[:, 1])])
+    d = ahead - xy
+    return float(math.atan2(d[1], d[0]))
+
+
 def _goal_field(cmap: Costmap, goal_xy: np.ndarray) -> _Field:
     """m of the shortest 8-connected drive over non-lethal cells from each cell centre to the goal's cell
-    (DWB's goal distance); cells it cannot reach get the nearest reachable cell's value plus the straight
-    distance to it, so that rollouts poking into obstacles still compare."""
+    (DWB's goal distance); cells it cannot reach get more than any reachable one, the farthest's value plus the
+    straight distance to the nearest (DWB scores them unreachable): a point ahead poking through a thin
+    obstacle towards the goal must not look nearer than the way round it, while rollouts poking into
+    obstacles still compare."""
     rows, cols = cmap.shape
     free = ~cmap.lethal
     index = np.arange(rows * cols).reshape(rows, cols)
@@ -599,8 +617,8 @@ def _goal_field(cmap: Costmap, goal_xy: np.ndarray) -> _Field:
     r, c = cmap.grid.cell_of(goal_xy)
     g = dijkstra(graph, directed=False, indices=int(r * cols + c)).reshape(rows, cols)
     reached = np.isfinite(g)
-    d, (ir, ic) = ndimage.distance_transform_edt(~reached, return_indices=True)
-    g = g[ir, ic] + d * cmap.grid.resolution
+    d = ndimage.distance_transform_edt(~reached)
+    g = np.where(reached, g, g[reached].max() + d * cmap.grid.resolution)
     return _Field(g, cmap.grid, float(g.max()))
 
 
@@ -663,8 +681,9 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
       else 0
 
     Within ``xy_tolerance`` a differential or holonomic base brakes its translation and only turns (nav2's
-    RotateToGoal), from then on (latched). The goal checker holds within ``xy_tolerance`` and ``yaw_tolerance`` once the base can
-    stop in one period; a last command brings it to rest. It gives up ``stuck`` when no rollout survives or
+    RotateToGoal), from then on (latched). The goal checker holds within ``xy_tolerance`` and
+    ``yaw_tolerance`` once the base can stop in one period; a last command brings it to rest. It gives up
+    ``stuck`` when no rollout survives or
     the base has neither moved :data:`STUCK_MOVE` m nor turned :data:`STUCK_TURN` rad in :data:`STUCK_TIME` s,
     and ``max_steps`` after ``max_steps`` periods.
 
@@ -681,13 +700,16 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
     poses, controls = [start], []
     if not connected(cmap, start[:2], goal[:2]):
         return _outcome(cmap, goal, poses, controls, m, p.dt, totals, False, "no_path")
-    path_d, goal_d = _path_field(cmap, np.asarray(path, float).reshape(-1, 2)), _goal_field(cmap, goal[:2])
+    path = np.asarray(path, float).reshape(-1, 2)
+    path_d, goal_d = _path_field(cmap, path), _goal_field(cmap, goal[:2])
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     goal_cost, goal_room = float(cmap.cost_at(goal[:2])), float(cmap._cells_at(goal[:2])[2])
     u_max = _limits(base, p)[1]
     n_sim = max(1, int(round(p.sim_time / p.dt)))
     pose, u = start, np.zeros(m)
     still, still_step = start, 0
-    rotate = False
+    # the shim turns the base towards the path once, at the start (as nav2's does for each new path)
+    rotate, aligning = False, True
     for step in range(p.max_steps):
         xy_err, yaw_err = float(np.linalg.norm(pose[:2] - goal[:2])), float(abs(wrap_angle(pose[2] - goal[2])))
         rest = _rest(base, u)
@@ -704,7 +726,13 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
         # latched, as nav2's stateful goal checker does: once there the base turns on the spot, and the few mm
         # it drifts while braking do not send it back to closing in (where it would circle the goal)
         rotate = rotate or (base.drive != "ackermann" and xy_err <= p.xy_tolerance)
-        ramps = _ramp(base, p, u, _targets(base, p, u, rotate), n_sim)
+        shim = None
+        if aligning:
+            heading = _path_heading(path, along, pose[:2], p.shim_lookahead)
+            aligning = (base.drive == "differential" and not near
+                        and abs(wrap_angle(heading - pose[2])) > p.shim_angle)
+            shim = heading if aligning else None
+        ramps = _ramp(base, p, u, _targets(base, p, u, rotate or shim is not None), n_sim)
         cand = ramps[:, 0]
         traj = simulate_batch(base, pose, ramps, p.dt)
         ahead, end = traj[:, 1:, :2], traj[:, -1]
@@ -726,6 +754,11 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
             "smoothness": np.linalg.norm((cand - u) / u_max, axis=1),
             "terminal": _terminal(base, p, pose, end, goal, rotate) if near or rotate else none,
         }
+        if shim is not None:
+            # turning on the spot towards the path: only how far from its heading a rollout ends counts
+            values = dict.fromkeys(values, none)
+            values["terminal"] = np.abs(wrap_angle(end[:, 2] - shim))
+            values["smoothness"] = np.linalg.norm((cand - u) / u_max, axis=1)
         score = sum(weights[k] * v for k, v in values.items())
         k = int(np.argmin(np.where(valid, score, np.inf)))
         for name, v in values.items():

@@ -15,6 +15,7 @@ The block (see ``config/embodiments/fetch.yaml``) reads::
       home_positions: [...]
       arm_joints: [...]                      # [] and arm_ee_link "" for a bare base
       arm_ee_link: ...
+      arm_approach_axis: [1.0, 0.0, 0.0]     # the ee link's axis the hand acts along; [] position only
       reach_tolerance: 0.02
 
 Every key is required and no other is allowed, so a misspelt key is an error
@@ -34,7 +35,8 @@ SKILL = "navigation"
 FLOATS = ("radius", "base_height", "base_yaw", "max_speed", "max_yaw_rate", "max_accel", "max_yaw_accel",
           "wheelbase", "max_steer", "reach_tolerance")
 NAMES = ("home_joints", "arm_joints")
-KEYS = ("kind", "skills", "urdf", "drive", "reverse", "home_positions", "arm_ee_link") + FLOATS + NAMES
+KEYS = ("kind", "skills", "urdf", "drive", "reverse", "home_positions", "arm_ee_link",
+        "arm_approach_axis") + FLOATS + NAMES
 
 
 def _float(where: str, key: str, value) -> float:
@@ -113,7 +115,14 @@ def robot_from_block(name: str, block: dict) -> Robot:
     if bool(arm_joints) != bool(ee_link):
         raise ConfigError(f"{where}: arm_joints and arm_ee_link come together (both empty for a bare base), "
                           f"got {len(arm_joints)} joints and arm_ee_link {ee_link!r}")
-    arm = ArmReach(joints=tuple(arm_joints), ee_link=ee_link, tolerance=num["reach_tolerance"]) if arm_joints else None
+    axis = block["arm_approach_axis"]
+    if not isinstance(axis, (list, tuple)) or len(axis) not in (0, 3):
+        raise ConfigError(f"{where}.arm_approach_axis: expected [x, y, z] or [], got {axis!r}")
+    axis = [_float(where, "arm_approach_axis", v) for v in axis]
+    if axis and abs(math.hypot(*axis) - 1.0) > 1e-6:
+        raise ConfigError(f"{where}.arm_approach_axis: must be a unit vector, got {axis}")
+    arm = ArmReach(joints=tuple(arm_joints), ee_link=ee_link, tolerance=num["reach_tolerance"],
+                   approach_axis=tuple(axis)) if arm_joints else None
     return Robot(name=name, urdf=block["urdf"], base=base, base_height=num["base_height"], base_yaw=num["base_yaw"],
                  arm=arm, home=tuple(zip(home_joints, positions)))
 

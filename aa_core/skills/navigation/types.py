@@ -138,11 +138,15 @@ class ArmReach:
         The link whose position must reach the target.
     tolerance : float
         m between the end effector and the target that counts as reached.
+    approach_axis : tuple of float
+        The end-effector link's axis a hand acts along (a gripper's fingers point along it), unit; reaches
+        try it pointing the way the target asks first. Empty: position only.
     """
 
     joints: Tuple[str, ...]
     ee_link: str
     tolerance: float = 0.02
+    approach_axis: Tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)

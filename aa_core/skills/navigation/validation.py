@@ -25,7 +25,7 @@ import numpy as np
 
 from aa_core.schema import STAGE_PHYSICS_VALIDATED, Asset, Candidate, Validation
 from aa_core.skills.navigation.config import NavView
-from aa_core.skills.navigation.generation import goal_of, path_poses, value
+from aa_core.skills.navigation.generation import goal_of, path_poses, reach_of, value
 from aa_core.skills.navigation.types import wrap_angle
 
 PROTOCOL = "mobile_base_drive_reach"
@@ -55,7 +55,7 @@ def validate_navigation(world: NavSkillWorld, candidates: Sequence[Candidate], v
         drive = world.world.drive(poses, v.clearance, v.stride)
         end = poses[-1]
         xy_err, yaw_err = float(np.linalg.norm(end[:2] - goal[:2])), abs(float(wrap_angle(end[2] - goal[2])))
-        target = np.asarray(c.target.points[2], float)
+        target, approach = reach_of(c)
         reason = ""
         if drive.collided:
             reason = "collision"
@@ -65,7 +65,7 @@ def validate_navigation(world: NavSkillWorld, candidates: Sequence[Candidate], v
             reason = "goal_not_reached"
         reached, reach_err = 0.0, float("nan")
         if view.robot.arm is not None:
-            r = world.world.reach(end, target[None, :])
+            r = world.world.reach(end, target[None, :], approaches=None if approach is None else approach[None])
             reached, reach_err = float(r.reached), float(r.error)
             if not reason and not r.reached:
                 reason = r.reason or "out_of_reach"

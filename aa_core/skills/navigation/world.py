@@ -71,6 +71,10 @@ IK_SEED = 0                  # of the restarts' random generator: the same pose 
 # calculateInverseKinematics moves every movable joint of the URDF; a heavy damping on the joints IK may not
 # move keeps its steps on the arm (those joints are reset after each step anyway)
 ARM_DAMPING = 0.1
+# m the hand may be inside the scene at a reach (pressing on a surface); deeper, it would be through it
+HAND_DEPTH = 0.01
+# a reach along a target's approach: turns of the hand about it tried, rad it may be off
+APPROACH_ROLLS, APPROACH_TOLERANCE = 4, math.radians(15.0)
 HELD_DAMPING = 1e4
 
 
@@ -119,7 +123,8 @@ class ReachResult:
     reason : str
         ``""`` when reached, else ``"out_of_reach"`` (no attempt within the
         tolerance), ``"arm_collision"`` (every attempt within it put an arm link
-        into the scene) or ``"no_arm"`` (a bare base; judge it by distance).
+        into the scene, or the hand deeper than :data:`HAND_DEPTH`) or ``"no_arm"``
+        (a bare base; judge it by distance).
     """
 
     reached: bool
@@ -391,14 +396,16 @@ class NavWorld:
 
     # -- reaching --
 
-    def _ik(self, target: np.ndarray, seed: np.ndarray) -> Tuple[np.ndarray, float]:
-        """The best arm configuration iterated damped least squares finds from ``seed``, and its m to ``target``."""
+    def _ik(self, target: np.ndarray, seed: np.ndarray, quat=None) -> Tuple[np.ndarray, float]:
+        """The best arm configuration iterated damped least squares finds from ``seed``, and its m to ``target``
+        (with ``quat``, the end effector asked to turn that way too)."""
         self._set_arm(seed)
         best_q, best_err, history = seed, math.inf, []
+        turn = {} if quat is None else {"targetOrientation": list(quat)}
         for _ in range(IK_ITERATIONS):
             sol = p.calculateInverseKinematics(self.body, self._ee, target.tolist(), jointDamping=self._damping,
                                                maxNumIterations=5, residualThreshold=IK_CONVERGED / 10,
-                                               physicsClientId=self.cid)
+                                               physicsClientId=self.cid, **turn)
             q = np.clip(np.asarray(sol, float)[self._arm_dofs], self._lower, self._upper)
             self._set_arm(q)
             pos = p.getLinkState(self.body, self._ee, computeForwardKinematics=True, physicsClientId=self.cid)[4]
@@ -412,12 +419,35 @@ class NavWorld:
                 break
         return best_q, best_err
 
-    def reach(self, pose, targets, tolerance: Optional[float] = None) -> ReachResult:
+    def _axis_error(self, direction: np.ndarray) -> float:
+        """rad between the end effector's approach axis now and ``direction``."""
+        quat = p.getLinkState(self.body, self._ee, computeForwardKinematics=True, physicsClientId=self.cid)[5]
+        axis = np.asarray(p.getMatrixFromQuaternion(quat), float).reshape(3, 3) @ np.asarray(
+            self.robot.arm.approach_axis, float)
+        return float(math.acos(np.clip(axis @ direction, -1.0, 1.0)))
+
+    def _turns(self, direction: np.ndarray) -> List[Tuple[float, ...]]:
+        """End-effector orientations (xyzw) putting the approach axis along ``direction``, :data:`APPROACH_ROLLS`
+        turns about it."""
+        from aa_core.se3 import matrix_to_quat, rotation_about
+
+        e, a = np.asarray(self.robot.arm.approach_axis, float), direction / np.linalg.norm(direction)
+        axis, cos = np.cross(e, a), float(np.clip(e @ a, -1.0, 1.0))
+        if np.linalg.norm(axis) < 1e-9:   # parallel or opposite: any axis normal to e
+            axis = np.cross(e, [1.0, 0.0, 0.0] if abs(e[0]) < 0.9 else [0.0, 1.0, 0.0])
+        r0 = rotation_about(axis / np.linalg.norm(axis), math.acos(cos))
+        return [tuple(float(x) for x in matrix_to_quat(rotation_about(a, 2 * math.pi * k / APPROACH_ROLLS) @ r0))
+                for k in range(APPROACH_ROLLS)]
+
+    def reach(self, pose, targets, tolerance: Optional[float] = None, approaches=None) -> ReachResult:
         """With the base at ``pose``, solve IK of the arm's end-effector link for each of ``targets`` in turn.
 
-        A target is reached by the first configuration (home seed, then random restarts) whose
-        end-effector position is within ``tolerance`` and whose arm links, the hand excepted, are out of the
-        scene. The robot is back at home afterwards.
+        A target is reached by the first configuration whose end-effector position is within
+        ``tolerance``, whose arm links are out of the scene and whose hand is at most :data:`HAND_DEPTH`
+        inside it. With ``approaches`` and an arm with an approach axis, the first tries put that axis along
+        the target's approach (within :data:`APPROACH_TOLERANCE`; :data:`APPROACH_ROLLS` turns about it, from
+        the home configuration); then position alone (home seed, then random restarts). The robot is back at
+        home afterwards.
 
         Parameters
         ----------
@@ -427,6 +457,8 @@ class NavWorld:
             Map-frame points, in order of preference.
         tolerance : float, optional
             m; the arm's ``tolerance`` when None.
+        approaches : (k, 3) float, optional
+            Per target, the direction a hand acts along there (into a face, down onto a top).
 
         Returns
         -------
@@ -444,21 +476,35 @@ class NavWorld:
         self.place(pose)
         rng = np.random.default_rng(IK_SEED)
         seeds = [self._home_arm] + [rng.uniform(self._seed_lower, self._seed_upper) for _ in range(IK_SEEDS - 1)]
+        if approaches is not None:
+            approaches = np.asarray(approaches, float).reshape(-1, 3)
+            if len(approaches) != len(targets) or not np.isfinite(approaches).all():
+                raise ConfigError("reach: approaches must be one finite direction per target")
         best_q, best_err, collided, hit = self._home_arm, math.inf, False, None
         for k, target in enumerate(targets):
+            tries: List[Tuple[np.ndarray, Optional[tuple]]] = []
+            if approaches is not None and arm.approach_axis and np.linalg.norm(approaches[k]) > 0:
+                direction = approaches[k] / np.linalg.norm(approaches[k])
+                tries = [(self._home_arm, quat) for quat in self._turns(direction)]
+            tries += [(seed, None) for seed in seeds]
             nearest = math.inf
-            for n, seed in enumerate(seeds):
-                if n == IK_GIVE_UP_SEEDS and nearest > IK_GIVE_UP:
+            for n, (seed, quat) in enumerate(tries):
+                if quat is None and n - (len(tries) - len(seeds)) == IK_GIVE_UP_SEEDS and nearest > IK_GIVE_UP:
                     break
-                q, err = self._ik(target, seed)
+                q, err = self._ik(target, seed, quat)
                 nearest = min(nearest, err)
                 if err < best_err:
                     best_q, best_err = q, err
                 if err > tol:
                     continue
                 self._set_arm(q)
-                # penetration fails, touching does not (the links' 1 mm margin makes "touching" a little early)
-                if self._distance(self._arm_links, 0.0) < 0.0:
+                if quat is not None and self._axis_error(direction) > APPROACH_TOLERANCE:
+                    continue
+                self._set_arm(q)
+                # penetration fails, touching does not (the links' 1 mm margin makes "touching" a little early);
+                # the hand may press on what it reaches, not go into it
+                if (self._distance(self._arm_links, 0.0) < 0.0
+                        or self._distance(sorted(self._hand_links), 0.0) < -HAND_DEPTH):
                     collided = True
                     continue
                 hit = (k, q, err)
