@@ -532,6 +532,14 @@ def test_a_kitchen_room_annotates_for_the_fetch_and_its_poses_drive_again(graph,
         assert len(grid.data) == grid.info.width * grid.info.height > 0
     base = np.asarray(got[topic_name(f"{qos.MAP_PREFIX}/base")][0].data)
     assert (base == 100).any() and (base == 0).any()
+    # the scene language (offline): a kitchen by its objects' names, every object it names an anchor's label
+    (annotation,) = got[topic_name(qos.ANNOTATION_TOPIC)]
+    scene = annotation.scene
+    assert scene.room_type == "kitchen" and scene.backend == "offline" and scene.zones, scene
+    labels = {a.label for a in annotation.anchors if a.kind == "scene_object"}
+    assert {o for z in scene.zones for o in z.objects} <= labels
+    assert set(scene.relation_subjects) | set(scene.relation_objects) <= labels
+    assert "connected region" in scene.navigation
     poses = got[topic_name(qos.APPROACH_POSES_TOPIC)]
     paths = got[topic_name(qos.APPROACH_PATHS_TOPIC)]
     assert len(poses) == len(paths) == len(retained)
