@@ -344,6 +344,7 @@ def rollout_bench(session, args, reports) -> tuple:
     rollouts = {"bank": [], "baseline": []}
     walls = {"bank": 0.0, "baseline": 0.0}
     per_asset, failures = [], []
+    stems = [pathlib.Path(r["asset"]).stem for r in reports]
     for r in reports:
         if not r["success"] or not r.get("bag_path"):
             continue
@@ -365,8 +366,10 @@ def rollout_bench(session, args, reports) -> tuple:
             walls[policy] += {m.name: m.value for m in metrics}.get("wall_time", 0.0)
             rollouts[policy] += got[policy]
         bank_m = collection_metrics(got["bank"], 1.0)
-        per_asset.append((pathlib.Path(r["asset"]).stem, bank_m, collection_metrics(got["baseline"], 1.0),
-                          len(result.dropped_candidates)))
+        path = pathlib.Path(r["asset"])
+        # files of one name (the scene suite's scene.urdf) are told apart by their folders
+        name = path.parent.name if stems.count(path.stem) > 1 else path.stem
+        per_asset.append((name, bank_m, collection_metrics(got["baseline"], 1.0), len(result.dropped_candidates)))
     m = {k: collection_metrics(v, walls[k]) for k, v in rollouts.items()}
 
     def pct(x):

@@ -27,6 +27,10 @@ def test_worker_killed_mid_batch(tmp_path):
         node = stack.enter_context(spun_node(domain, "pool_test"))
         client = ActionClient(node, Annotate, "/aa/annotate")
         assert client.wait_for_server(timeout_sec=60)
+        # wait_for_server means we see the server, not that it sees us: on a loaded machine the fresh graph's
+        # coordinator has once answered the goal before discovering our response reader, and DDS dropped it
+        # ("failed to send response (timeout)") while the goal ran
+        time.sleep(3.0)
         victim = next(p for p in graph.procs if "worker_id:=worker_0" in " ".join(p.args))
         killed = threading.Event()
 
