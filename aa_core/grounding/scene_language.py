@@ -84,10 +84,6 @@ def words(name: str) -> List[str]:
     return [w for w in re.split(r"[^a-z]+", name) if w]
 
 
-def category(name: str) -> str:
-    return " ".join(words(name)) or name
-
-
 def scene_request(asset: Asset, objects, maps, views: bool = True) -> SceneRequest:
     """The request for ``asset`` from its scene objects and maps (:mod:`aa_core.skills.navigation.maps`)."""
     from scipy import ndimage
@@ -103,7 +99,7 @@ def scene_request(asset: Asset, objects, maps, views: bool = True) -> SceneReque
     regions = tuple((o.name, _free_sides(box, base)) for o, box in zip(kept, boxes))
     rgb, top = (), None
     if views:
-        rgb, top = _room_views(asset, labels, areas, base), _top_view(maps, objects)
+        rgb, top = _room_views(asset, labels, base), _top_view(maps, objects)
     return SceneRequest(names=tuple(o.name for o in kept), kinds=tuple(o.kind for o in kept), boxes=boxes,
                         free_regions=areas, regions=regions, views=rgb, top_view=top)
 
@@ -127,7 +123,7 @@ def _free_sides(box: np.ndarray, base) -> str:
     return "the free floor on its " + ", ".join(out) + " side" + ("s" if len(out) > 1 else "")
 
 
-def _room_views(asset: Asset, labels: np.ndarray, areas, base) -> Tuple[np.ndarray, ...]:
+def _room_views(asset: Asset, labels: np.ndarray, base) -> Tuple[np.ndarray, ...]:
     """:data:`ROOM_VIEWS` views from the middle of the free regions (the largest first), turning round."""
     from aa_core.grounding.views import SurfaceRenderer
 
@@ -180,13 +176,14 @@ def offline_scene_language(request: SceneRequest) -> SceneLanguage:
     relations = _box_relations(request.names, request.boxes)
     free = request.free_regions
     if not free:
-        navigation = "No region of free floor is large enough for a robot to stand in."
+        navigation = "No region of the floor free at base height is large enough for a robot to stand in."
     elif len(free) == 1:
-        navigation = (f"The free floor is one connected region of {free[0]:.1f} m^2: a robot can drive from "
-                      "anywhere on it to any object beside it.")
+        navigation = (f"The floor free at base height is one connected region of {free[0]:.1f} m^2: every "
+                      "object beside it is reached from the same floor.")
     else:
-        navigation = (f"The free floor is {len(free)} separate regions (" + ", ".join(f"{a:.1f}" for a in free)
-                      + " m^2) that no free path joins: a robot in one cannot reach the objects of the others.")
+        navigation = (f"The floor free at base height is {len(free)} separate regions ("
+                      + ", ".join(f"{a:.1f}" for a in free) + " m^2) that no free path joins: a robot in one "
+                      "cannot reach the objects beside the others.")
     return SceneLanguage(room_type=room, zones=tuple((z, tuple(zones[z])) for z, _ in ZONES if z in zones),
                          relations=tuple(relations), navigation=navigation,
                          interaction_regions=tuple(request.regions), backend="offline")

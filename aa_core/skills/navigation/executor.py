@@ -15,13 +15,16 @@ One episode (:meth:`EpisodeRunner.run`):
 3. **Motions**, planned from where the robot is, never taken from the bank:
    the optimizer's planner (A* on the inflated costmap, then the DWB-style
    refinement under the embodiment's base model and planning block) from the
-   base's current pose to the candidate's pose; then, from the pose the base
-   actually stopped at, IK of the arm for the candidate's target point (the
-   validation's :meth:`~aa_core.skills.navigation.world.NavWorld.reach`, in
-   a kinematic copy of the world) and a joint-space path from the tucked arm
-   to it, straight or the torso first, checked for the arm's links at
-   :data:`ARM_CHECKS` points. A pose the planner cannot reach, or whose
-   target the arm cannot, is skipped (``plan_failed`` / ``ik_infeasible``).
+   base's current pose to the candidate's pose; when it finds no drive, nav2's
+   spin recovery (:data:`RECOVERY_TURNS`: the first turn on the spot from
+   whose end a drive is found is made, and the drive planned again), else the
+   pose is skipped (``plan_failed``). Once the base has stopped: IK of the arm
+   for the candidate's target point from there (the validation's
+   :meth:`~aa_core.skills.navigation.world.NavWorld.reach`, in a kinematic
+   copy of the world), an OMPL RRTConnect path from the tucked arm to it
+   (:func:`aa_core.arm.planning.plan`; the arm's links may not touch the
+   scene, the hand only within :data:`HAND_FREE` of the target) and TOPP-RA
+   timing; no IK or no path fails the attempt (the base has driven).
 4. **Execution** in PyBullet with dynamics. The base is the URDF's three
    virtual joints (``root_x_axis_joint``, ``root_y_axis_joint``,
    ``root_z_rotation_joint``), driven as ManiSkill drives its mobile robots:

@@ -680,12 +680,13 @@ def refine(base: BaseModel, cmap: Costmap, path, start_pose, goal_pose, params: 
     * terminal: when near or rotating, ``|p - goal| + yaw_scale |heading error|`` (see :func:`_terminal`),
       else 0
 
-    Within ``xy_tolerance`` a differential or holonomic base brakes its translation and only turns (nav2's
-    RotateToGoal), from then on (latched). The goal checker holds within ``xy_tolerance`` and
-    ``yaw_tolerance`` once the base can stop in one period; a last command brings it to rest. It gives up
-    ``stuck`` when no rollout survives or
-    the base has neither moved :data:`STUCK_MOVE` m nor turned :data:`STUCK_TURN` rad in :data:`STUCK_TIME` s,
-    and ``max_steps`` after ``max_steps`` periods.
+    A differential base heading more than ``shim_angle`` away from the path at the start first turns on the
+    spot towards it (nav2's RotationShimController). Within ``xy_tolerance`` a differential or holonomic
+    base brakes its translation and only turns (nav2's RotateToGoal), from then on (latched). The goal
+    checker holds within ``xy_tolerance`` and ``yaw_tolerance`` once the base can stop in one period; a last
+    command brings it to rest. It gives up ``stuck`` when no rollout survives or the base has neither moved
+    :data:`STUCK_MOVE` m nor turned :data:`STUCK_TURN` rad in :data:`STUCK_TIME` s, and ``max_steps`` after
+    ``max_steps`` periods.
 
     Returns
     -------

@@ -71,11 +71,11 @@ IK_SEED = 0                  # of the restarts' random generator: the same pose 
 # calculateInverseKinematics moves every movable joint of the URDF; a heavy damping on the joints IK may not
 # move keeps its steps on the arm (those joints are reset after each step anyway)
 ARM_DAMPING = 0.1
+HELD_DAMPING = 1e4
 # m the hand may be inside the scene at a reach (pressing on a surface); deeper, it would be through it
 HAND_DEPTH = 0.01
 # a reach along a target's approach: turns of the hand about it tried, rad it may be off
 APPROACH_ROLLS, APPROACH_TOLERANCE = 4, math.radians(15.0)
-HELD_DAMPING = 1e4
 
 
 @dataclass(frozen=True)
