@@ -191,13 +191,27 @@ def generate_navigation(asset: Asset, view: NavView, budget: int, seed: int, anc
                     shift = float(np.linalg.norm(moved - goal[:2]))
                     goal[:2] = moved
             own.append((a, goal, shift, reason))
-        # a small budget goes to goals the base can stand on first; refused ones come last, with their reason
+        # a small budget goes to goals the base can stand on first, refused ones last with their reason; and it
+        # takes one pose a face in turn, the paper's primary one first: one face's standoffs and yaw offsets
+        # pass or fail together far more often than different faces do
+        own = _face_by_face(own)
         own.sort(key=lambda x: bool(x[3]))
         options.append([_candidate(asset, view, t, start, *x) for x in own])
     picked = interleaved(options, budget, seed)
     out = [c.replace(candidate_id=f"{c.candidate_id}-n{k:05d}") for k, c in enumerate(picked)]
     logger.info("navigation: %d candidates on %d targets from (%.2f, %.2f)", len(out), len(options), *start[:2])
     return out
+
+
+def _face_by_face(own: list) -> list:
+    """``own``'s (approach, goal, shift, reason) one face after the other, each face's unturned poses first."""
+    faces: "OrderedDict[int, list]" = OrderedDict()
+    for x in own:
+        faces.setdefault(x[0].side, []).append(x)
+    for poses in faces.values():
+        poses.sort(key=lambda x: x[0].yaw_offset != 0.0)
+    return [poses[k] for k in range(max(map(len, faces.values()), default=0)) for poses in faces.values()
+            if k < len(poses)]
 
 
 def _candidate(asset, view, t: NavTarget, start, a, goal, shift, reason) -> Candidate:
