@@ -12,7 +12,8 @@ demo: setup
 	$(VENV)/bin/aa annotate $(MUG) --skills grasp
 
 # the object-level tests on two cores, a file per worker (its module fixtures built once); then the graph tests,
-# one at a time: each starts node processes that want both cores. Both run whatever the first gives.
+# one at a time: each starts node processes that want both cores. The graph tests run even when the core tests
+# fail; make fails when either does.
 test: setup
 	@status=0; $(VENV)/bin/pytest -q -n 2 --dist loadfile test/core || status=$$?; \
 	  $(VENV)/bin/pytest -q test/graph || status=$$?; exit $$status

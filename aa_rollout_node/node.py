@@ -9,8 +9,10 @@ collection metrics.
 
 Playback: the bag also holds what robot_state_publisher-like tools need to
 show each episode in RViz or Foxglove: /robot_description (the URDF of the
-arm, latched, once), /tf_static (``world -> <base link>`` at ``arm.base_*``,
-once), and per joint sample a /joint_states message and a /tf message with
+robot, latched, once), /tf_static (``world -> <root link>`` at the root pose of
+the skill's :meth:`~aa_core.skills.skill.Skill.rollout_robot`: the arm's
+``arm.base_*``, a mobile base's origin; once), and per joint sample a
+/joint_states message and a /tf message with
 ``world -> asset/<name>`` where the object was then, both with the sample's
 stamp. A rollout without recorded object poses (an executor that records none) puts
 the asset frame on /tf_static instead, at the pose its scene settled in, at
