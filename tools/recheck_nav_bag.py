@@ -27,8 +27,7 @@ from aa_core.embodiment import load_embodiment
 from aa_core.skills import get
 from aa_core.skills.navigation.generation import goal_of, path_poses, start_of
 from aa_core.skills.navigation.types import wrap_angle
-from aa_ros import conversions, qos
-from aa_ros.bag import read_messages, topic_name
+from bag_banks import retained_once
 
 CRITERIA = ("collision_free", "connected", "reachable")
 
@@ -68,18 +67,10 @@ def main(folder: str, per_bag: int = 20, embodiment: str = "fetch") -> int:
     from aa_core.skills.navigation.world import NavWorld
 
     view = get("navigation").configure(load_embodiment(embodiment))
-    rows, seen = [], set()
+    rows = []
+    bags = sorted(p.parent for p in pathlib.Path(folder).rglob("metadata.yaml"))
     with NavWorld(view.robot) as world:
-        for bag in sorted(p for p in pathlib.Path(folder).rglob("metadata.yaml")):
-            bag = bag.parent
-            banks = [msg for topic, _, _, msg in read_messages(bag)
-                     if topic == topic_name(qos.BANK_TOPIC) and msg.skill == "navigation"
-                     and msg.embodiment == view.name]
-            retained = [c for b in banks for c in conversions.candidates_from_msg(b.candidates)]
-            # a rollout bag repeats the banks of the annotation it executed: each scene's banks count once
-            if not retained or banks[0].asset_id in seen:
-                continue
-            seen.add(banks[0].asset_id)
+        for bag, banks, retained in retained_once(bags, "navigation", view.name):
             sample = random.Random(0).sample(retained, min(per_bag, len(retained)))
             asset = load_asset(banks[0].asset_uri)
             world.set_scene(asset)

@@ -18,8 +18,7 @@ from aa_core.assets.loading import load_asset
 from aa_core.embodiment import load_embodiment
 from aa_core.skills import get
 from aa_core.skills.articulation.validation import resimulate
-from aa_ros import conversions, qos
-from aa_ros.bag import read_messages, topic_name
+from bag_banks import retained_once
 
 # (scale of density, joint friction and damping; scale of lateral friction)
 VARIANTS = {"same protocol": (1.0, 1.0), "stressed": (1.2, 0.9)}
@@ -27,15 +26,9 @@ VARIANTS = {"same protocol": (1.0, 1.0), "stressed": (1.2, 0.9)}
 
 def main(folder: str, per_bag: int = 10, embodiment: str = "franka_panda") -> int:
     view = get("articulation").configure(load_embodiment(embodiment))
-    tried, passed, seen = 0, [0, 0], set()
-    for bag in sorted(p for p in pathlib.Path(folder).iterdir() if p.is_dir() and (p / "metadata.yaml").exists()):
-        banks = [m for topic, _, _, m in read_messages(bag)
-                 if topic == topic_name(qos.BANK_TOPIC) and m.skill == "articulation"]
-        retained = [c for b in banks for c in conversions.candidates_from_msg(b.candidates)]
-        # a rollout bag repeats the banks of the annotation it executed: each asset's banks count once
-        if not retained or banks[0].asset_id in seen:
-            continue
-        seen.add(banks[0].asset_id)
+    tried, passed = 0, [0, 0]
+    bags = sorted(p for p in pathlib.Path(folder).iterdir() if p.is_dir() and (p / "metadata.yaml").exists())
+    for bag, banks, retained in retained_once(bags, "articulation"):
         sample = random.Random(0).sample(retained, min(per_bag, len(retained)))
         asset = load_asset(banks[0].asset_uri)
         ok = [sum(c.validation.passed for c in resimulate(sample, asset, view, *variant))

@@ -21,7 +21,7 @@ import numpy as np
 
 from aa_core.grounding.articulated import articulated_grounding
 from aa_core.grounding.affordances import affordance_regions, affordance_skills, keypoints, named_regions
-from aa_core.grounding.scene import scene_anchors
+from aa_core.grounding.scene import scene_anchors, scene_geometry
 from aa_core.grounding.scene_language import scene_language
 from aa_core.grounding.anchoring import AnchorLabels
 from aa_core.errors import ConfigError
@@ -122,9 +122,10 @@ def ground(asset: Asset, cfg: GroundingConfig = GroundingConfig(), backend=None,
         log.info("%s: the language names %s", asset.name, [f"{r.affordance}@{r.part_id}" for r in named])
     anchors = make_anchors(asset, parts, regions, kps, language, named)
     moving, moving_regions = articulated_grounding(asset)
-    anchors += moving + scene_anchors(asset)
+    geometry = scene_geometry(asset)
+    anchors += moving + scene_anchors(asset, geometry)
     regions = list(regions) + named + moving_regions
-    scene = scene_language(asset, backend)
+    scene = scene_language(asset, backend, geometry)
     if scene.room_type:
         log.info("%s: a %s scene, zones %s (%s)", asset.name, scene.room_type, [z for z, _ in scene.zones],
                  scene.backend)

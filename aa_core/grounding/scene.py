@@ -12,6 +12,7 @@ it says where a base can be, not what to act on).
 """
 from __future__ import annotations
 
+import functools
 from typing import List, Optional
 
 import numpy as np
@@ -27,14 +28,25 @@ def scene_anchor_id(asset: Asset, obj: str, joint: Optional[str] = None) -> str:
     return f"{asset.asset_id[:8]}/scene/{obj}" + (f"/{joint}" if joint else "")
 
 
-def scene_anchors(asset: Asset) -> List[Anchor]:
-    """The anchors of the module docstring; empty for an asset without a link tree (a mesh, one link)."""
+def scene_geometry(asset: Asset):
+    """(scene objects, a lazily computed function of the scene maps) of ``asset``, None without a link tree; what
+    the scene anchors and the scene language both read, computed once."""
     if not asset.link_parents:
-        return []
-    from aa_core.grounding.affordances import affordance_skills
+        return None
     from aa_core.skills.navigation.maps import scene_maps, scene_objects   # the skills import grounding
 
-    objects = scene_objects(asset)
+    return scene_objects(asset), functools.cache(lambda: scene_maps(asset))
+
+
+def scene_anchors(asset: Asset, geometry=None) -> List[Anchor]:
+    """The anchors of the module docstring; empty for an asset without a link tree (a mesh, one link).
+    ``geometry``: :func:`scene_geometry`'s, when the caller has it."""
+    geometry = geometry or scene_geometry(asset)
+    if geometry is None:
+        return []
+    from aa_core.grounding.affordances import affordance_skills
+
+    objects, maps = geometry
     skills = affordance_skills("approach")
     joints = {j.name: j for j in asset.joints}
     out = []
@@ -51,7 +63,7 @@ def scene_anchors(asset: Asset) -> List[Anchor]:
                               label=j.child, affordance="approach", skills=skills, center=tuple(map(float, j.pivot)),
                               axis=tuple(map(float, j.axis)), description=f"movable part ({j.type}) of {obj.name}"))
     if any(o.kind == "wall" for o in objects):
-        base = scene_maps(asset)["base"]
+        base = maps()["base"]
         free = np.asarray(base.data) == 0
         labels, n = ndimage.label(free)
         cell = base.resolution ** 2

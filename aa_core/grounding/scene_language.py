@@ -16,6 +16,7 @@ The same backends as object grounding answer (:mod:`aa_core.grounding.language`)
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -211,18 +212,20 @@ def _box_relations(names: Sequence[str], boxes: np.ndarray) -> List[Tuple[str, s
 # --------------------------------------------------------------------------- a VLM
 
 
-def scene_language(asset: Asset, backend=None) -> SceneLanguage:
+def scene_language(asset: Asset, backend=None, geometry=None) -> SceneLanguage:
     """The scene language of ``asset`` (:func:`describe_scene`), or the empty default when it is no room-scale
-    scene (walls, or several objects under its URDF's root)."""
+    scene (walls, or several objects under its URDF's root). ``geometry``:
+    :func:`~aa_core.grounding.scene.scene_geometry`'s, when the caller has it."""
     from aa_core.grounding import language as L
-    from aa_core.skills.navigation.maps import scene_maps, scene_objects   # the skills import grounding
+    from aa_core.grounding.scene import scene_geometry
 
-    if not asset.link_parents:
+    geometry = geometry or scene_geometry(asset)
+    if geometry is None:
         return SceneLanguage()
-    objects = scene_objects(asset)
+    objects, maps = geometry
     if not any(o.kind == "wall" for o in objects) and sum(o.kind != "floor" for o in objects) < 2:
         return SceneLanguage()
-    request = scene_request(asset, objects, scene_maps(asset), views=isinstance(backend, L.OpenAIChatBackend))
+    request = scene_request(asset, objects, maps(), views=isinstance(backend, L.OpenAIChatBackend))
     return describe_scene(request, backend)
 
 
@@ -243,8 +246,7 @@ def describe_scene(request: SceneRequest, backend=None) -> SceneLanguage:
     except L._Rejected as r:
         backend._counters.reject(r.category)
         reason = L._clean_text(f"scene: {r.category}: {r.detail}", 300, True)
-        return SceneLanguage(**{**offline.__dict__, "backend": f"{backend.name}+offline", "rejected": 1,
-                                "rejection_reasons": (reason,)})
+        return dataclasses.replace(offline, backend=f"{backend.name}+offline", rejected=1, rejection_reasons=(reason,))
     backend._counters.add("accepted")
     return SceneLanguage(**answer, backend=backend.name)
 

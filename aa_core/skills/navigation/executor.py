@@ -47,9 +47,10 @@ object and where a hand would act on it; it is not told where to stand.
 
 Every 1 / ``RECORD_HZ`` s of simulated time the record gets every movable
 joint of the robot (the three virtual joints first: a robot_state_publisher
-replaying them moves the base), the joint targets last commanded, and the
-scene's pose (it does not move). Poses are in the scene's frame, which is the
-world: the URDF's root link stays at the origin (:meth:`EpisodeRunner.root_pose`).
+replaying them moves the base) and the joint targets last commanded; the
+scene does not move, so no object poses are recorded. Poses are in the
+scene's frame, which is the world: the URDF's root link stays where
+:func:`root_pose` says.
 """
 from __future__ import annotations
 
@@ -67,7 +68,7 @@ from aa_core.rollout.types import POLICIES, Rollout, RolloutAttempt
 from aa_core.schema import Asset, Candidate, Pose
 from aa_core.se3 import axis_angle_quat
 from aa_core.skills.navigation.config import NavView
-from aa_core.skills.navigation.generation import goal_of, reach_of, scene_of, start_of
+from aa_core.skills.navigation.generation import AFFORDANCE, goal_of, reach_of, scene_of, start_of
 from aa_core.skills.navigation.types import wrap_angle
 from aa_core.skills.navigation.world import NavWorld
 
@@ -76,7 +77,6 @@ VIRTUAL_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joi
 TIME_STEP = 1.0 / 240.0
 # m the start keeps from the target's centre, so every episode drives somewhere
 START_DISTANCE = 1.5
-START_TRIES = 200
 # s held after the drive and after the arm's motion before the outcome is measured
 SETTLE = 0.5
 # the arm's planner (OMPL RRTConnect through aa_core.arm.planning): s per plan, rad between checked states
@@ -183,7 +183,6 @@ class DriveWorld(NavWorld):
         recorder(self)
 
 
-
 class EpisodeRunner:
     """Runs navigation rollout episodes (module docstring) for one embodiment. One per process."""
 
@@ -211,7 +210,8 @@ class EpisodeRunner:
     # -- task ------------------------------------------------------------------
 
     def draw_task(self, asset: Asset, candidates: Sequence[Candidate], seed: int):
-        """(anchor id, target centre, start pose, its parameters) from ``seed`` and the bank's targets."""
+        """(anchor id, target centre, start pose, its parameters, the target's candidates) from ``seed`` and the
+        bank's targets."""
         rng = np.random.default_rng([int(seed), 0x4A7])
         by_anchor: Dict[str, List[Candidate]] = {}
         for c in candidates:
@@ -355,7 +355,7 @@ class EpisodeRunner:
             cid, goal, target, q_arm, cand = last
             quat = tuple(float(x) for x in axis_angle_quat(np.array([0.0, 0.0, 1.0]), float(goal[2])))
             facing = np.array([target[0] - goal[0], target[1] - goal[1], 0.0])
-            extra = dict(candidate_id=cid, anchor_id=anchor, affordance=cand.affordance if cand else "approach",
+            extra = dict(candidate_id=cid, anchor_id=anchor, affordance=cand.affordance if cand else AFFORDANCE,
                          approach_side=approach_side(facing / max(np.linalg.norm(facing), 1e-9), quat),
                          grasp_pose=Pose(tuple(float(x) for x in target), quat),
                          ik_solution=tuple(float(x) for x in q_arm) if q_arm is not None else ())
@@ -460,7 +460,7 @@ class _ArmChecker:
     """
 
     def __init__(self, world: DriveWorld, pose, start, goal, target):
-        self.world, self.goal, self.target = world, np.asarray(goal, float), np.asarray(target, float)
+        self.world, self.target = world, np.asarray(target, float)
         lower, upper = np.array(world._lower), np.array(world._upper)
         span = np.maximum(np.abs(start), np.abs(goal)) + math.pi
         self.lower = np.where(np.isfinite(lower), lower, -span)

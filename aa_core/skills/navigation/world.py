@@ -482,14 +482,13 @@ class NavWorld:
                 raise ConfigError("reach: approaches must be one finite direction per target")
         best_q, best_err, collided, hit = self._home_arm, math.inf, False, None
         for k, target in enumerate(targets):
-            tries: List[Tuple[np.ndarray, Optional[tuple]]] = []
+            oriented: List[Tuple[np.ndarray, Optional[tuple]]] = []
             if approaches is not None and arm.approach_axis and np.linalg.norm(approaches[k]) > 0:
                 direction = approaches[k] / np.linalg.norm(approaches[k])
-                tries = [(self._home_arm, quat) for quat in self._turns(direction)]
-            tries += [(seed, None) for seed in seeds]
+                oriented = [(self._home_arm, quat) for quat in self._turns(direction)]
             nearest = math.inf
-            for n, (seed, quat) in enumerate(tries):
-                if quat is None and n - (len(tries) - len(seeds)) == IK_GIVE_UP_SEEDS and nearest > IK_GIVE_UP:
+            for n, (seed, quat) in enumerate(oriented + [(seed, None) for seed in seeds]):
+                if n - len(oriented) == IK_GIVE_UP_SEEDS and nearest > IK_GIVE_UP:
                     break
                 q, err = self._ik(target, seed, quat)
                 nearest = min(nearest, err)
